@@ -1,0 +1,6 @@
+"""agents: the controllers that map a fish's observation to a CPG action, and how to load them by name."""
+
+from agents.classical import ClassicalController
+from agents.registry import POLICY_NAMES, load_policy
+
+__all__ = ["POLICY_NAMES", "ClassicalController", "load_policy"]

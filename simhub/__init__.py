@@ -1,0 +1,41 @@
+"""simhub: the fish model, the circle-formation task, the batched simulated pool, and its PettingZoo face."""
+
+from simhub.actions import ACTIONS, N_ACTIONS, STEP_HZ, Action, action, action_index
+from simhub.config import ModelConfig, TaskConfig
+from simhub.core import Pool, StepResult
+from simhub.episode import EpisodeResult, Policy, run_episode
+from simhub.errors import ShoalError
+from simhub.formation import Formation
+from simhub.observation import OBS_FIELDS, OBS_LAYOUT_VERSION, OBS_SIZE, observe, reward
+
+
+def parallel_env(n_fish: int = 3, seed: int | None = None, **options):
+    """A PettingZoo ParallelEnv of the circle-formation task (see simhub.pz_env)."""
+    from simhub.pz_env import CircleFormationEnv
+
+    return CircleFormationEnv(n_fish=n_fish, seed=seed, **options)
+
+
+__all__ = [
+    "ACTIONS",
+    "N_ACTIONS",
+    "OBS_FIELDS",
+    "OBS_LAYOUT_VERSION",
+    "OBS_SIZE",
+    "STEP_HZ",
+    "Action",
+    "EpisodeResult",
+    "Formation",
+    "ModelConfig",
+    "Policy",
+    "Pool",
+    "ShoalError",
+    "StepResult",
+    "TaskConfig",
+    "action",
+    "action_index",
+    "observe",
+    "parallel_env",
+    "reward",
+    "run_episode",
+]

@@ -1,0 +1,137 @@
+"""Every parameter of the fish model and of the formation task, with its reading of the paper.
+
+Defaults are the paper's where it gives a value and this project's documented choice where
+it does not (docs/model.md says why for each). Both dataclasses validate themselves.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from simhub.actions import STEP_HZ
+from simhub.cpg import ZETA_R_PER_S, ZETA_X_PER_S
+from simhub.errors import ShoalError, require_choice, require_non_negative, require_positive
+
+DYNAMICS = ("table", "cpg")
+WALLS = ("clamp", "none")
+NEIGHBOURS = ("nearest", "ring")
+DIRECTIONS = ("ccw", "cw")
+START_ORDERS = ("slot", "random")
+REWARD_SOURCES = ("observed", "true")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """The simulated fish and pool: kinematics, CPG transients, noise, walls."""
+
+    dynamics: str = "table"
+    """'table': Table I's motion applies at once; 'cpg': it is reached through first-order CPG transients."""
+    step_hz: float = STEP_HZ
+    """Control steps per second."""
+    left_turn_negative: bool = True
+    """Table I prints left turns with negative delta_alpha; True flips them to CCW-positive."""
+    zeta_r_per_s: float = ZETA_R_PER_S
+    """Rate at which amplitude, and with it speed, follows a new action ('cpg' dynamics)."""
+    zeta_x_per_s: float = ZETA_X_PER_S
+    """Rate at which offset, and with it turn rate, follows a new action ('cpg' dynamics)."""
+    obs_noise_mean_cm: float = 4.0
+    """e_O: mean magnitude of the position error of an observed pose, in a uniform direction."""
+    obs_noise_std_cm: float = 0.5
+    """e_O: standard deviation of that magnitude."""
+    obs_heading_noise_std_rad: float = 0.0
+    """Zero-mean Gaussian error on an observed heading (the paper names none)."""
+    motion_noise_mean_cm: float = 0.5
+    """e_M: mean magnitude of the per-step position disturbance, in a uniform direction."""
+    motion_noise_std_cm: float = 0.1
+    """e_M: standard deviation of that magnitude."""
+    motion_heading_noise_std_rad: float = 0.005
+    """e_M's heading part: zero-mean Gaussian per-step heading disturbance."""
+    pool_width_cm: float = 300.0
+    """Pool extent along x."""
+    pool_height_cm: float = 200.0
+    """Pool extent along y."""
+    walls: str = "clamp"
+    """'clamp': a fish's position is held inside the pool (it slides along a wall); 'none': open water."""
+
+    def __post_init__(self) -> None:
+        require_choice("dynamics", self.dynamics, DYNAMICS)
+        require_choice("walls", self.walls, WALLS)
+        for name in ("step_hz", "zeta_r_per_s", "zeta_x_per_s", "pool_width_cm", "pool_height_cm"):
+            require_positive(name, getattr(self, name))
+        for name in (
+            "obs_noise_mean_cm",
+            "obs_noise_std_cm",
+            "obs_heading_noise_std_rad",
+            "motion_noise_mean_cm",
+            "motion_noise_std_cm",
+            "motion_heading_noise_std_rad",
+        ):
+            require_non_negative(name, getattr(self, name))
+
+    @property
+    def dt_s(self) -> float:
+        """Duration of one step in seconds."""
+        return 1.0 / self.step_hz
+
+    def noiseless(self) -> ModelConfig:
+        """The same model with every noise term set to zero."""
+        from dataclasses import replace
+
+        return replace(
+            self,
+            obs_noise_mean_cm=0.0,
+            obs_noise_std_cm=0.0,
+            obs_heading_noise_std_rad=0.0,
+            motion_noise_mean_cm=0.0,
+            motion_noise_std_cm=0.0,
+            motion_heading_noise_std_rad=0.0,
+        )
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    """The circle-formation task: observation, neighbours, reward, episode start, metrics."""
+
+    perceptual_radius_cm: float = 40.0
+    """R_E: radius of the perceptual circle on which the traction point q_i lies."""
+    direction: str = "ccw"
+    """Travel direction around the circle: 'ccw' or 'cw' in the pool frame."""
+    neighbours: str = "nearest"
+    """'nearest': the two closest fish, as in the paper; 'ring': the slot neighbours ahead and behind."""
+    reward_from: str = "observed"
+    """Reward computed from the observation ('observed', as the paper) or from true poses."""
+    episode_steps: int = 300
+    """Steps per training episode."""
+    radius_range_cm: tuple[float, float] = (60.0, 90.0)
+    """R_C ~ U(low, high) at episode start when no radius is fixed."""
+    start_offset_range_cm: tuple[float, float] = (-20.0, 20.0)
+    """d_i ~ U(low, high) at episode start."""
+    start_heading_range_rad: tuple[float, float] = (-0.2 * np.pi, 0.2 * np.pi)
+    """alpha_i ~ U(low, high) at episode start, relative to the tangent in the travel direction."""
+    start_order: str = "slot"
+    """'slot': random angular positions placed around the circle in slot order; 'random': any order."""
+    body_width_cm: float = 10.0
+    """Two fish whose centres are closer than this count as a near-collision."""
+
+    def __post_init__(self) -> None:
+        require_positive("perceptual_radius_cm", self.perceptual_radius_cm)
+        require_positive("body_width_cm", self.body_width_cm)
+        require_choice("direction", self.direction, DIRECTIONS)
+        require_choice("neighbours", self.neighbours, NEIGHBOURS)
+        require_choice("reward_from", self.reward_from, REWARD_SOURCES)
+        require_choice("start_order", self.start_order, START_ORDERS)
+        if int(self.episode_steps) != self.episode_steps or self.episode_steps < 1:
+            raise ShoalError(f"episode_steps must be an integer >= 1, got {self.episode_steps!r}")
+        for name in ("radius_range_cm", "start_offset_range_cm", "start_heading_range_rad"):
+            low, high = getattr(self, name)
+            if not (np.isfinite(low) and np.isfinite(high) and low <= high):
+                raise ShoalError(f"{name} must be (low, high) with low <= high, got {(low, high)!r}")
+        if self.radius_range_cm[0] <= 0:
+            raise ShoalError(f"radius_range_cm must be > 0, got {self.radius_range_cm!r}")
+
+    @property
+    def direction_sign(self) -> int:
+        """+1 for counter-clockwise travel, -1 for clockwise."""
+        return 1 if self.direction == "ccw" else -1

@@ -1,0 +1,283 @@
+"""The simulated pool: B environments x N fish stepped together, with no Python loop over either.
+
+Training uses large B; the hub uses B = 1. Both run this one copy of the physics:
+
+    heading(k+1) = heading(k) + dpsi(a) + e_M,heading
+    p(k+1)       = p(k) + delta_p(a) [cos, sin](heading(k) + dpsi(a) / 2) + e_M,position
+
+then walls. Observations come from observed poses p~ = p + e_O through `simhub.observation`.
+All noise is drawn from `simhub.noise`, keyed by (seed, episode, step, fish id, channel).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from simhub import noise
+from simhub.actions import DELTA_ALPHA_TABLE_RAD, DELTA_P_CM, heading_change_rad, validate_actions
+from simhub.config import ModelConfig, TaskConfig
+from simhub.errors import ShoalError, require_finite
+from simhub.formation import POOL_CENTRE_CM, Formation, preset_slots, ring_neighbours, validate_n_fish
+from simhub.geometry import TWO_PI, wrap_angle
+from simhub.metrics import StepErrors, step_errors
+from simhub.observation import observe, reward
+
+# Noise channels of a step key: observation error at step k, motion error of step k -> k+1.
+_OBS_CHANNELS = (0, 1, 2)
+_MOTION_CHANNELS = (3, 4, 5)
+_RESET_CHANNELS = (6, 7, 8)
+
+
+class StepResult(NamedTuple):
+    """What one step returns: observations (B, N, 11), rewards (B, N), truncation flags (B,)."""
+
+    obs: np.ndarray
+    reward: np.ndarray
+    truncated: np.ndarray
+
+
+class Pool:
+    """B simulated pools of N fish each, sharing one formation shape and one model."""
+
+    def __init__(
+        self,
+        n_fish: int,
+        n_envs: int = 1,
+        seed: int = 0,
+        model: ModelConfig | None = None,
+        task: TaskConfig | None = None,
+        formation: Formation | None = None,
+        slots: str | list[float] = "equal",
+        fish_ids: list[int] | np.ndarray | None = None,
+    ) -> None:
+        """`formation` fixes the circle; without it each episode draws R_C ~ U(60, 90) and uses `slots`."""
+        self.n_fish = validate_n_fish(n_fish)
+        if isinstance(n_envs, bool) or int(n_envs) != n_envs or n_envs < 1:
+            raise ShoalError(f"n_envs must be an integer >= 1, got {n_envs!r}")
+        self.n_envs = int(n_envs)
+        self.model = model or ModelConfig()
+        self.task = task or TaskConfig()
+        self.fish_ids = np.arange(self.n_fish) if fish_ids is None else np.asarray(fish_ids, dtype=np.int64)
+        if self.fish_ids.shape != (self.n_fish,) or len(set(self.fish_ids.tolist())) != self.n_fish:
+            raise ShoalError(f"fish_ids must be {self.n_fish} distinct integers, got {list(self.fish_ids)!r}")
+        self._obs_lanes = noise.lane_keys(self.fish_ids, _OBS_CHANNELS)
+        self._motion_lanes = noise.lane_keys(self.fish_ids, _MOTION_CHANNELS)
+        self._reset_lanes = noise.lane_keys(self.fish_ids, _RESET_CHANNELS)
+        self._radius_lane = noise.lane_keys(np.array([noise.EPISODE_LANE]), (0,))
+        self._dpsi_table = heading_change_rad(DELTA_ALPHA_TABLE_RAD, self.model.left_turn_negative)
+        self._fixed_formation = formation
+        if formation is not None:
+            self._check_formation(formation)
+            slot_angles = np.asarray(formation.slot_angles_rad)
+        else:
+            slot_angles = (
+                preset_slots(slots, self.n_fish) if isinstance(slots, str) else np.asarray(slots, dtype=float)
+            )
+            Formation.make(self.n_fish, 1.0, slot_angles)  # validates the slot list
+        self.slot_angles_rad = np.broadcast_to(slot_angles, (self.n_envs, self.n_fish)).copy()
+        self.centre_cm = np.broadcast_to(
+            np.asarray(formation.centre_cm if formation else POOL_CENTRE_CM), (self.n_envs, 2)
+        ).copy()
+        self.radius_cm = np.full(self.n_envs, formation.radius_cm if formation else np.nan)
+        self.expected_cm = np.zeros((self.n_envs, self.n_fish, self.n_fish))
+        self._ring = None
+        self.seeds = np.asarray(seed, dtype=np.uint64) + np.arange(self.n_envs, dtype=np.uint64)
+        self.episode = np.zeros(self.n_envs, dtype=np.uint64)
+        self.step_count = np.zeros(self.n_envs, dtype=np.int64)
+        self.xy_cm = np.zeros((self.n_envs, self.n_fish, 2))
+        self.heading_rad = np.zeros((self.n_envs, self.n_fish))
+        self.motion_state = np.zeros((self.n_envs, self.n_fish, 2))
+        """CPG-transient state (delta_p cm, dpsi rad per step) reached so far ('cpg' dynamics)."""
+        self.observed_xy_cm = np.zeros_like(self.xy_cm)
+        self.observed_heading_rad = np.zeros_like(self.heading_rad)
+        self.obs = np.zeros((self.n_envs, self.n_fish, 11))
+        self.neighbours = np.zeros((self.n_envs, self.n_fish, 2), dtype=np.int64)
+        self._episodes_started = False
+
+    # --- formation -------------------------------------------------------------------------
+    def _check_formation(self, formation: Formation) -> None:
+        if formation.n_fish != self.n_fish:
+            raise ShoalError(f"formation has {formation.n_fish} slots but the pool has {self.n_fish} fish")
+
+    def set_formation(self, formation: Formation) -> None:
+        """Put a new formation in force in every environment, from the next observation on."""
+        self._check_formation(formation)
+        self._fixed_formation = formation
+        self.slot_angles_rad[:] = formation.slot_angles_rad
+        self.centre_cm[:] = formation.centre_cm
+        self.radius_cm[:] = formation.radius_cm
+        self._refresh_formation()
+        self._observe()
+
+    def formation(self, env: int = 0) -> Formation:
+        """The formation in force in environment `env`."""
+        return Formation(
+            float(self.radius_cm[env]),
+            tuple(self.slot_angles_rad[env]),
+            tuple(self.centre_cm[env]),
+            self._fixed_formation.name if self._fixed_formation else "custom",
+        )
+
+    def _refresh_formation(self) -> None:
+        slots = self.slot_angles_rad
+        self.expected_cm = 2.0 * self.radius_cm[:, None, None] * np.abs(
+            np.sin(0.5 * (slots[:, :, None] - slots[:, None, :]))
+        )
+        if self.task.neighbours == "ring":
+            self._ring = ring_neighbours(slots, self.task.direction_sign)
+
+    # --- episode start ---------------------------------------------------------------------
+    def reset(self, seed: int | None = None) -> np.ndarray:
+        """Start a new episode in every environment as the paper does; returns observations (B, N, 11).
+
+        With `seed`, environment b is reseeded to seed + b and its episode counter restarts.
+        """
+        if seed is not None:
+            self.seeds = np.asarray(seed, dtype=np.uint64) + np.arange(self.n_envs, dtype=np.uint64)
+            self.episode[:] = 0
+        elif self._episodes_started:
+            self.episode += np.uint64(1)
+        self._episodes_started = True
+        self.step_count[:] = 0
+        key = noise.step_keys(self.seeds, self.episode, np.full(self.n_envs, noise.RESET_STEP, dtype=np.uint64))
+        task = self.task
+        if self._fixed_formation is None:
+            low, high = task.radius_range_cm
+            self.radius_cm = low + (high - low) * noise.uniforms(key, self._radius_lane)[:, 0, 0]
+        self._refresh_formation()
+        u = noise.uniforms(key, self._reset_lanes)
+        s = task.direction_sign
+        if task.start_order == "slot":
+            # Random angular positions, given to the fish in the cyclic order of their slots.
+            rank = np.argsort(np.argsort(np.mod(self.slot_angles_rad * s, TWO_PI), axis=-1), axis=-1)
+            sorted_angles = np.sort(TWO_PI * u[..., 0], axis=-1)
+            theta = s * np.take_along_axis(sorted_angles, rank, axis=-1)
+        else:
+            theta = TWO_PI * u[..., 0]
+        lo, hi = task.start_offset_range_cm
+        d_i = lo + (hi - lo) * u[..., 1]
+        lo, hi = task.start_heading_range_rad
+        alpha_i = lo + (hi - lo) * u[..., 2]
+        rho = self.radius_cm[:, None] - d_i
+        self.xy_cm = self.centre_cm[:, None, :] + rho[..., None] * np.stack([np.cos(theta), np.sin(theta)], axis=-1)
+        self.heading_rad = wrap_angle(theta + s * 0.5 * np.pi + alpha_i)
+        self.motion_state = np.zeros((self.n_envs, self.n_fish, 2))
+        self._apply_walls()
+        self._observe()
+        return self.obs
+
+    def set_poses(self, xy_cm: np.ndarray, heading_rad: np.ndarray) -> np.ndarray:
+        """Place the fish at given true poses, (B, N, 2) cm and (B, N) rad; returns observations."""
+        xy = require_finite("xy_cm", np.asarray(xy_cm, dtype=float))
+        heading = require_finite("heading_rad", np.asarray(heading_rad, dtype=float))
+        if xy.shape != self.xy_cm.shape or heading.shape != self.heading_rad.shape:
+            raise ShoalError(
+                f"poses must be xy {self.xy_cm.shape} and heading {self.heading_rad.shape}, "
+                f"got {xy.shape} and {heading.shape}"
+            )
+        if np.isnan(self.radius_cm).any():
+            raise ShoalError("set_poses needs a formation: pass formation= to Pool or call reset() first")
+        self._episodes_started = True
+        self.xy_cm, self.heading_rad = xy.copy(), wrap_angle(heading)
+        self._refresh_formation()
+        self._observe()
+        return self.obs
+
+    # --- one step --------------------------------------------------------------------------
+    def step(self, actions: np.ndarray) -> StepResult:
+        """Apply one action index per fish, (B, N), advance 1/25 s, and observe."""
+        if not self._episodes_started:
+            raise ShoalError("step() before reset(): call reset() or set_poses() first")
+        a = validate_actions(actions)
+        if a.shape != (self.n_envs, self.n_fish):
+            raise ShoalError(f"actions must have shape {(self.n_envs, self.n_fish)}, got {a.shape}")
+        delta_p = DELTA_P_CM[a]
+        dpsi = self._dpsi_table[a]
+        if self.model.dynamics == "cpg":
+            delta_p, dpsi = self._cpg_transient(delta_p, dpsi)
+        m = self.model
+        key = noise.step_keys(self.seeds, self.episode, self.step_count)
+        u = noise.uniforms(key, self._motion_lanes)
+        n_magnitude, n_heading = noise.box_muller(u[..., 0], u[..., 1])
+        disturbance_cm = m.motion_noise_mean_cm + m.motion_noise_std_cm * n_magnitude
+        disturbance_dir = TWO_PI * u[..., 2]
+        course = self.heading_rad + 0.5 * dpsi
+        self.xy_cm = self.xy_cm + np.stack(
+            [
+                delta_p * np.cos(course) + disturbance_cm * np.cos(disturbance_dir),
+                delta_p * np.sin(course) + disturbance_cm * np.sin(disturbance_dir),
+            ],
+            axis=-1,
+        )
+        self.heading_rad = wrap_angle(self.heading_rad + dpsi + m.motion_heading_noise_std_rad * n_heading)
+        self._apply_walls()
+        self.step_count += 1
+        self._observe()
+        if self.task.reward_from == "observed":
+            r = reward(self.obs)
+        else:
+            r = reward(self.true_observation())
+        return StepResult(self.obs, r, self.step_count >= self.task.episode_steps)
+
+    def _cpg_transient(self, delta_p: np.ndarray, dpsi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Mean motion over the step while speed follows amplitude (zeta_r) and turn rate offset (zeta_x).
+
+        Each follows a first-order lag towards the new action's Table-I value; the motion of
+        the step is the lag's exact mean over the step, and the state moves to its end value.
+        """
+        dt = self.model.dt_s
+        rates = np.array([self.model.zeta_r_per_s, self.model.zeta_x_per_s])
+        decay = np.exp(-rates * dt)
+        mean_weight = (1.0 - decay) / (rates * dt)
+        target = np.stack([delta_p, dpsi], axis=-1)
+        previous = self.motion_state
+        mean = target + (previous - target) * mean_weight
+        self.motion_state = target + (previous - target) * decay
+        return mean[..., 0], mean[..., 1]
+
+    def _apply_walls(self) -> None:
+        if self.model.walls == "clamp":
+            np.clip(self.xy_cm[..., 0], 0.0, self.model.pool_width_cm, out=self.xy_cm[..., 0])
+            np.clip(self.xy_cm[..., 1], 0.0, self.model.pool_height_cm, out=self.xy_cm[..., 1])
+
+    # --- observation -----------------------------------------------------------------------
+    def _observe(self) -> None:
+        m = self.model
+        key = noise.step_keys(self.seeds, self.episode, self.step_count)
+        u = noise.uniforms(key, self._obs_lanes)
+        n_magnitude, n_heading = noise.box_muller(u[..., 0], u[..., 1])
+        error_cm = m.obs_noise_mean_cm + m.obs_noise_std_cm * n_magnitude
+        error_dir = TWO_PI * u[..., 2]
+        self.observed_xy_cm = self.xy_cm + np.stack(
+            [error_cm * np.cos(error_dir), error_cm * np.sin(error_dir)], axis=-1
+        )
+        self.observed_heading_rad = wrap_angle(self.heading_rad + m.obs_heading_noise_std_rad * n_heading)
+        self.obs, self.neighbours = observe(
+            self.observed_xy_cm,
+            self.observed_heading_rad,
+            self.centre_cm,
+            self.radius_cm,
+            self.expected_cm,
+            self.task.perceptual_radius_cm,
+            self.task.direction_sign,
+            self._ring,
+        )
+
+    def true_observation(self) -> np.ndarray:
+        """The observation the fish would have from their true poses, (B, N, 11)."""
+        return observe(
+            self.xy_cm,
+            self.heading_rad,
+            self.centre_cm,
+            self.radius_cm,
+            self.expected_cm,
+            self.task.perceptual_radius_cm,
+            self.task.direction_sign,
+            self._ring,
+        ).values
+
+    def errors(self) -> StepErrors:
+        """Squared tracking and formation errors of the current true poses (metrics, not reward)."""
+        return step_errors(self.xy_cm, self.centre_cm, self.radius_cm, self.expected_cm, self._ring)

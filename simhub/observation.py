@@ -1,0 +1,144 @@
+"""The one observation code: poses and a formation to each fish's 11-value observation and reward.
+
+The simulator (observed, noisy poses) and the tracker (filtered camera poses) both call
+`observe`; nothing else computes an observation. Layout, in the paper's order:
+
+    [alpha_i, beta_i, d_i, d_ij, d_ik, alpha_ij, alpha_ik, phi_ij, phi_ik, d_hat_ij, d_hat_ik]
+
+alpha_i: heading relative to the circle's tangent at the projection P_i, pointing in the
+travel direction; beta_i: bearing of the traction point q_i relative to the heading; d_i:
+signed distance to the circle, > 0 inside (cm); j, k: the two neighbours; d_ij: distance
+(cm); alpha_ij = heading_j - heading_i; phi_ij: bearing of j relative to i's heading;
+d_hat_ij: expected distance (cm). Angles in rad, wrapped to [-pi, pi), CCW positive.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from simhub.geometry import wrap_angle
+
+OBS_LAYOUT_VERSION = 1
+"""Bumped whenever the meaning or order of the observation values changes."""
+OBS_FIELDS = (
+    "alpha_i",
+    "beta_i",
+    "d_i",
+    "d_ij",
+    "d_ik",
+    "alpha_ij",
+    "alpha_ik",
+    "phi_ij",
+    "phi_ik",
+    "d_hat_ij",
+    "d_hat_ik",
+)
+OBS_SIZE = len(OBS_FIELDS)
+
+_MIN_RADIUS_CM = 1e-9
+
+
+class Observation(NamedTuple):
+    """Observations (B, N, 11) and the neighbour indices (B, N, 2) they were computed with."""
+
+    values: np.ndarray
+    neighbours: np.ndarray
+
+
+def pairwise_distances(xy_cm: np.ndarray) -> np.ndarray:
+    """(B, N, N) distances between the fish of each environment."""
+    diff = xy_cm[..., :, None, :] - xy_cm[..., None, :, :]
+    return np.hypot(diff[..., 0], diff[..., 1])
+
+
+def nearest_neighbours(distances_cm: np.ndarray) -> np.ndarray:
+    """(B, N, 2) indices of each fish's two closest fish, closest first (ties by lower index).
+
+    With two fish the single other fish fills both places.
+    """
+    n = distances_cm.shape[-1]
+    if n == 2:
+        other = np.broadcast_to(np.array([[1, 1], [0, 0]]), distances_cm.shape[:-2] + (2, 2))
+        return np.ascontiguousarray(other)
+    d = distances_cm.copy()
+    idx = np.arange(n)
+    d[..., idx, idx] = np.inf
+    if n == 3:
+        # The two others of fish i are fixed; only their order depends on the distances.
+        others = np.array([[1, 2], [0, 2], [0, 1]])
+        d_first = np.take_along_axis(d, np.broadcast_to(others[:, :1], d.shape[:-1] + (1,)), axis=-1)[..., 0]
+        d_second = np.take_along_axis(d, np.broadcast_to(others[:, 1:], d.shape[:-1] + (1,)), axis=-1)[..., 0]
+        swap = d_second < d_first
+        pairs = np.broadcast_to(others, d.shape[:-1] + (2,))
+        return np.where(swap[..., None], pairs[..., ::-1], pairs)
+    return np.argsort(d, axis=-1, kind="stable")[..., :2]
+
+
+def observe(
+    xy_cm: np.ndarray,
+    heading_rad: np.ndarray,
+    centre_cm: np.ndarray,
+    radius_cm: np.ndarray,
+    expected_cm: np.ndarray,
+    perceptual_radius_cm: float,
+    direction: int = 1,
+    neighbours: np.ndarray | None = None,
+) -> Observation:
+    """Each fish's observation from (observed) poses and the formation.
+
+    xy_cm (B, N, 2), heading_rad (B, N), centre_cm (B, 2), radius_cm (B,), expected_cm
+    (B, N, N); direction +1 for counter-clockwise travel, -1 for clockwise. `neighbours`
+    (B, N, 2) fixes the neighbours (ring order); by default they are the two nearest.
+
+    The traction point q_i is where the perceptual circle of radius R_E around the fish
+    meets the target circle, on the side ahead in the travel direction. When the circles do
+    not meet (|d_i| > R_E, or R_E > R_C and the fish is near the centre) q_i is the
+    projection P_i, the limit of the meeting point as |d_i| grows to R_E.
+    """
+    rel = xy_cm - centre_cm[:, None, :]
+    rho = np.hypot(rel[..., 0], rel[..., 1])
+    radius = radius_cm[:, None]
+    gamma = np.where(rho > _MIN_RADIUS_CM, np.arctan2(rel[..., 1], rel[..., 0]), heading_rad)
+    d_i = radius - rho
+    alpha_i = wrap_angle(heading_rad - (gamma + direction * 0.5 * np.pi))
+
+    rho_safe = np.maximum(rho, _MIN_RADIUS_CM)
+    cos_delta = (rho_safe**2 + radius**2 - perceptual_radius_cm**2) / (2.0 * rho_safe * radius)
+    in_reach = np.abs(cos_delta) <= 1.0
+    delta = np.where(in_reach, np.arccos(np.clip(cos_delta, -1.0, 1.0)), 0.0)
+    q_angle = gamma + direction * delta
+    q_x = centre_cm[:, 0, None] + radius * np.cos(q_angle)
+    q_y = centre_cm[:, 1, None] + radius * np.sin(q_angle)
+    beta_i = wrap_angle(np.arctan2(q_y - xy_cm[..., 1], q_x - xy_cm[..., 0]) - heading_rad)
+
+    distances = pairwise_distances(xy_cm)
+    nb = nearest_neighbours(distances) if neighbours is None else neighbours
+    d_nb = np.take_along_axis(distances, nb, axis=-1)
+    d_hat_nb = np.take_along_axis(expected_cm, nb, axis=-1)
+    b = np.arange(xy_cm.shape[0])[:, None, None]
+    nb_xy = xy_cm[b, nb]
+    nb_heading = heading_rad[b, nb]
+    alpha_nb = wrap_angle(nb_heading - heading_rad[..., None])
+    phi_nb = wrap_angle(
+        np.arctan2(nb_xy[..., 1] - xy_cm[..., None, 1], nb_xy[..., 0] - xy_cm[..., None, 0]) - heading_rad[..., None]
+    )
+    values = np.concatenate(
+        [
+            alpha_i[..., None],
+            beta_i[..., None],
+            d_i[..., None],
+            d_nb,
+            alpha_nb,
+            phi_nb,
+            d_hat_nb,
+        ],
+        axis=-1,
+    )
+    return Observation(values, nb)
+
+
+def reward(obs: np.ndarray) -> np.ndarray:
+    """r_i = -|d_i| - sum_{j in N_i} |d_ij - d_hat_ij| from (..., 11) observations."""
+    return -np.abs(obs[..., 2]) - np.abs(obs[..., 3] - obs[..., 9]) - np.abs(obs[..., 4] - obs[..., 10])
