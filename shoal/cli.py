@@ -43,11 +43,20 @@ def _add_sim_arguments(p: argparse.ArgumentParser, fish: int, steps: int, radius
     p.add_argument("--steps", type=int, default=steps, help=f"steps of 1/25 s (default {steps})")
     p.add_argument("--seed", type=int, default=0, help="seed of the episode start and the noise (default 0)")
     p.add_argument(
-        "--radius", type=float, default=radius,
-        help="target radius R_C in cm (default: " + (f"{radius}" if radius else "R_C ~ U(60, 90) as in the paper") + ")",
+        "--radius",
+        type=float,
+        default=radius,
+        help="target radius R_C in cm (default: "
+        + (f"{radius}" if radius else "R_C ~ U(60, 90) as in the paper")
+        + ")",
     )
-    p.add_argument("--slots", type=_slots, default="equal", help="formation: equal (default), equilateral, "
-                   "isosceles_right, right_30_60, or slot angles in degrees, e.g. 0,90,180")
+    p.add_argument(
+        "--slots",
+        type=_slots,
+        default="equal",
+        help="formation: equal (default), equilateral, "
+        "isosceles_right, right_30_60, or slot angles in degrees, e.g. 0,90,180",
+    )
     p.add_argument("--direction", choices=DIRECTIONS, default="ccw", help="travel direction (default ccw)")
     p.add_argument("--dynamics", choices=DYNAMICS, default="table", help="Table I at once, or via CPG transients")
     p.add_argument("--neighbours", choices=NEIGHBOURS, default="nearest", help="two nearest (paper) or ring order")
@@ -63,8 +72,15 @@ def _run_sim(args: argparse.Namespace) -> dict:
     task = TaskConfig(direction=args.direction, neighbours=args.neighbours)
     policy = load_policy(args.policy, perceptual_radius_cm=task.perceptual_radius_cm)
     result = run_episode(
-        policy, args.fish, args.steps, seed=args.seed, radius_cm=args.radius, slots=args.slots,
-        model=model, task=task, progress=not args.json,
+        policy,
+        args.fish,
+        args.steps,
+        seed=args.seed,
+        radius_cm=args.radius,
+        slots=args.slots,
+        model=model,
+        task=task,
+        progress=not args.json,
     )
     if args.plot:
         from simhub.plot import plot_episode

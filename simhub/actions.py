@@ -117,8 +117,6 @@ def action(index: int) -> Action:
     )
 
 
-
-
 def validate_actions(actions: np.ndarray) -> np.ndarray:
     """Return `actions` as an int64 array if every entry is an action index 0..14."""
     a = np.asarray(actions)

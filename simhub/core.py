@@ -72,9 +72,7 @@ class Pool:
             self._check_formation(formation)
             slot_angles = np.asarray(formation.slot_angles_rad)
         else:
-            slot_angles = (
-                preset_slots(slots, self.n_fish) if isinstance(slots, str) else np.asarray(slots, dtype=float)
-            )
+            slot_angles = preset_slots(slots, self.n_fish) if isinstance(slots, str) else np.asarray(slots, dtype=float)
             Formation.make(self.n_fish, 1.0, slot_angles)  # validates the slot list
         self.slot_angles_rad = np.broadcast_to(slot_angles, (self.n_envs, self.n_fish)).copy()
         self.centre_cm = np.broadcast_to(
@@ -122,8 +120,8 @@ class Pool:
 
     def _refresh_formation(self) -> None:
         slots = self.slot_angles_rad
-        self.expected_cm = 2.0 * self.radius_cm[:, None, None] * np.abs(
-            np.sin(0.5 * (slots[:, :, None] - slots[:, None, :]))
+        self.expected_cm = (
+            2.0 * self.radius_cm[:, None, None] * np.abs(np.sin(0.5 * (slots[:, :, None] - slots[:, None, :])))
         )
         if self.task.neighbours == "ring":
             self._ring = ring_neighbours(slots, self.task.direction_sign)

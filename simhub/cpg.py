@@ -75,7 +75,7 @@ class CPG:
         # sum_{j != i} (Phi_i - Phi_j - varphi_ji); the j == i term is zero since varphi_ii = 0.
         diff = phase[..., :, None] - phase[..., None, :] - self.phase_bias.T
         coupling = diff.sum(axis=-1)
-        return -self.zeta_phi**2 * coupling - 2.0 * (N_JOINTS - 1) * self.zeta_phi * (rate - omega[..., None])
+        return -(self.zeta_phi**2) * coupling - 2.0 * (N_JOINTS - 1) * self.zeta_phi * (rate - omega[..., None])
 
     def step(
         self,

@@ -16,9 +16,7 @@ def wrap_angle(angle_rad: np.ndarray | float) -> np.ndarray:
     return (np.asarray(angle_rad) + np.pi) % TWO_PI - np.pi
 
 
-def signed_distance_to_circle(
-    xy_cm: np.ndarray, centre_cm: np.ndarray, radius_cm: np.ndarray | float
-) -> np.ndarray:
+def signed_distance_to_circle(xy_cm: np.ndarray, centre_cm: np.ndarray, radius_cm: np.ndarray | float) -> np.ndarray:
     """Signed distance d_i from points (..., 2) to a circle: positive inside, negative outside."""
     rel = np.asarray(xy_cm) - np.asarray(centre_cm)
     return np.asarray(radius_cm) - np.hypot(rel[..., 0], rel[..., 1])

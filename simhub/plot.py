@@ -39,7 +39,9 @@ def plot_episode(result: EpisodeResult, path: str | Path, model: ModelConfig | N
         ax_pool.plot(poses[:, i, 0], poses[:, i, 1], color=colours[i], lw=0.8, alpha=0.8)
         x, y, h = poses[-1, i]
         ax_pool.annotate(
-            "", xy=(x + 14 * np.cos(h), y + 14 * np.sin(h)), xytext=(x, y),
+            "",
+            xy=(x + 14 * np.cos(h), y + 14 * np.sin(h)),
+            xytext=(x, y),
             arrowprops={"arrowstyle": "-|>", "color": colours[i], "lw": 2},
         )
         ax_pool.text(x, y, f" {i}", color=colours[i], fontsize=9)
