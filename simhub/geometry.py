@@ -12,8 +12,9 @@ TWO_PI = 2.0 * np.pi
 
 
 def wrap_angle(angle_rad: np.ndarray | float) -> np.ndarray:
-    """Wrap angles to [-pi, pi)."""
-    return (np.asarray(angle_rad) + np.pi) % TWO_PI - np.pi
+    """Wrap angles to [-pi, pi] (floor, not fmod: several times faster on arrays)."""
+    a = np.asarray(angle_rad)
+    return a - TWO_PI * np.floor((a + np.pi) * (1.0 / TWO_PI))
 
 
 def signed_distance_to_circle(xy_cm: np.ndarray, centre_cm: np.ndarray, radius_cm: np.ndarray | float) -> np.ndarray:

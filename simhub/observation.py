@@ -9,7 +9,7 @@ alpha_i: heading relative to the circle's tangent at the projection P_i, pointin
 travel direction; beta_i: bearing of the traction point q_i relative to the heading; d_i:
 signed distance to the circle, > 0 inside (cm); j, k: the two neighbours; d_ij: distance
 (cm); alpha_ij = heading_j - heading_i; phi_ij: bearing of j relative to i's heading;
-d_hat_ij: expected distance (cm). Angles in rad, wrapped to [-pi, pi), CCW positive.
+d_hat_ij: expected distance (cm). Angles in rad, wrapped to [-pi, pi], CCW positive.
 """
 
 from __future__ import annotations
@@ -115,27 +115,19 @@ def observe(
 
     distances = pairwise_distances(xy_cm)
     nb = nearest_neighbours(distances) if neighbours is None else neighbours
-    d_nb = np.take_along_axis(distances, nb, axis=-1)
-    d_hat_nb = np.take_along_axis(expected_cm, nb, axis=-1)
     b = np.arange(xy_cm.shape[0])[:, None, None]
     nb_xy = xy_cm[b, nb]
-    nb_heading = heading_rad[b, nb]
-    alpha_nb = wrap_angle(nb_heading - heading_rad[..., None])
-    phi_nb = wrap_angle(
-        np.arctan2(nb_xy[..., 1] - xy_cm[..., None, 1], nb_xy[..., 0] - xy_cm[..., None, 0]) - heading_rad[..., None]
+    own_heading = heading_rad[..., None]
+    values = np.empty(xy_cm.shape[:2] + (OBS_SIZE,))
+    values[..., 0] = alpha_i
+    values[..., 1] = beta_i
+    values[..., 2] = d_i
+    values[..., 3:5] = np.take_along_axis(distances, nb, axis=-1)
+    values[..., 5:7] = wrap_angle(heading_rad[b, nb] - own_heading)
+    values[..., 7:9] = wrap_angle(
+        np.arctan2(nb_xy[..., 1] - xy_cm[..., None, 1], nb_xy[..., 0] - xy_cm[..., None, 0]) - own_heading
     )
-    values = np.concatenate(
-        [
-            alpha_i[..., None],
-            beta_i[..., None],
-            d_i[..., None],
-            d_nb,
-            alpha_nb,
-            phi_nb,
-            d_hat_nb,
-        ],
-        axis=-1,
-    )
+    values[..., 9:11] = np.take_along_axis(expected_cm, nb, axis=-1)
     return Observation(values, nb)
 
 
