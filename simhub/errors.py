@@ -31,7 +31,7 @@ def require_finite(name: str, array: np.ndarray) -> np.ndarray:
     bad = ~np.isfinite(a)
     if bad.any():
         index = tuple(int(i) for i in np.argwhere(bad)[0])
-        raise ShoalError(f"{name} must be finite, got {a[index]!r} at index {index}")
+        raise ShoalError(f"{name} must be finite, got {float(a[index])} at index {index}")
     return a
 
 

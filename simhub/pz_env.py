@@ -52,12 +52,12 @@ class CircleFormationEnv(ParallelEnv):
         self._box = observation_box()
         self._discrete = spaces.Discrete(N_ACTIONS)
 
-    @functools.lru_cache(maxsize=None)  # noqa: B019 - one cached space per agent, as PettingZoo asks
+    @functools.cache  # noqa: B019 - one cached space per agent, as PettingZoo asks
     def observation_space(self, agent: str) -> spaces.Box:
         """The 11-value observation space (the same object on every call)."""
         return self._box
 
-    @functools.lru_cache(maxsize=None)  # noqa: B019
+    @functools.cache  # noqa: B019
     def action_space(self, agent: str) -> spaces.Discrete:
         """Discrete(15): the actions of Table I."""
         return self._discrete

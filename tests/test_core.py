@@ -1,0 +1,186 @@
+"""The batched pool: determinism, batched equals single, the motion and noise models, walls, bad input."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from agents import ClassicalController
+from simhub import Formation, ModelConfig, Pool, ShoalError, TaskConfig, action_index
+from simhub.actions import DELTA_ALPHA_TABLE_RAD, DELTA_P_CM, heading_change_rad
+from simhub.observation import reward
+
+POLICY = ClassicalController()
+
+
+def _roll(pool: Pool, steps: int) -> list[np.ndarray]:
+    out = [pool.reset().copy()]
+    for _ in range(steps):
+        a = POLICY.act(pool.obs.reshape(-1, 11)).reshape(pool.n_envs, pool.n_fish)
+        out.append(pool.step(a).obs.copy())
+        out.append(pool.xy_cm.copy())
+    return out
+
+
+def test_same_seed_same_bytes_and_another_seed_differs():
+    a = _roll(Pool(4, n_envs=3, seed=7), 60)
+    b = _roll(Pool(4, n_envs=3, seed=7), 60)
+    c = _roll(Pool(4, n_envs=3, seed=8), 60)
+    assert all(x.tobytes() == y.tobytes() for x, y in zip(a, b, strict=True))
+    assert a[-1].tobytes() != c[-1].tobytes()
+
+
+@pytest.mark.parametrize("dynamics", ["table", "cpg"])
+def test_environment_b_of_a_batch_equals_a_single_pool_seeded_seed_plus_b(dynamics):
+    model = ModelConfig(dynamics=dynamics)
+    batch = _roll(Pool(3, n_envs=5, seed=100, model=model), 80)
+    for b in range(5):
+        single = _roll(Pool(3, n_envs=1, seed=100 + b, model=model), 80)
+        for x, y in zip(batch, single, strict=True):
+            assert x[b].tobytes() == y[0].tobytes()
+
+
+def test_a_fish_keeps_its_noise_when_other_fish_join():
+    formation3 = Formation.make(3, 80.0)
+    formation4 = Formation.make(4, 80.0)
+    p3 = Pool(3, seed=5, formation=formation3, fish_ids=[10, 11, 12])
+    p4 = Pool(4, seed=5, formation=formation4, fish_ids=[10, 11, 12, 13])
+    xy = np.array([[[100.0, 100.0], [150.0, 60.0], [200.0, 100.0], [150.0, 150.0]]])
+    p3.set_poses(xy[:, :3], np.zeros((1, 3)))
+    p4.set_poses(xy, np.zeros((1, 4)))
+    np.testing.assert_array_equal(p3.observed_xy_cm[0], p4.observed_xy_cm[0, :3])
+
+
+def test_noiseless_table_motion_matches_table_i_and_left_is_counter_clockwise():
+    model = ModelConfig(walls="none").noiseless()
+    pool = Pool(2, formation=Formation.make(2, 80.0), model=model)
+    pool.set_poses(np.array([[[100.0, 100.0], [200.0, 100.0]]]), np.zeros((1, 2)))
+    left, straight = action_index("middle", "gradual_left"), action_index("high", "straight")
+    pool.step(np.array([[left, straight]]))
+    dpsi = heading_change_rad(DELTA_ALPHA_TABLE_RAD[left])
+    assert dpsi > 0 and pool.heading_rad[0, 0] == pytest.approx(dpsi)
+    step = pool.xy_cm[0] - np.array([[100.0, 100.0], [200.0, 100.0]])
+    np.testing.assert_allclose(np.hypot(*step.T), [DELTA_P_CM[left], DELTA_P_CM[straight]])
+    assert step[0, 1] > 0  # a left turn drifts to +y when heading +x
+
+
+def test_cpg_dynamics_reach_table_speed_through_the_zeta_r_transient():
+    model = ModelConfig(dynamics="cpg", walls="none").noiseless()
+    pool = Pool(2, formation=Formation.make(2, 80.0), model=model)
+    pool.set_poses(np.array([[[100.0, 100.0], [200.0, 100.0]]]), np.zeros((1, 2)))
+    fast = action_index("high", "straight")
+    speeds = []
+    for _ in range(20):
+        before = pool.xy_cm.copy()
+        pool.step(np.full((1, 2), fast))
+        speeds.append(np.hypot(*(pool.xy_cm - before)[0, 0]))
+    assert speeds[0] < 0.5 * DELTA_P_CM[fast]
+    assert np.all(np.diff(speeds) > 0)
+    assert speeds[-1] == pytest.approx(DELTA_P_CM[fast], rel=1e-3)
+
+
+def test_observation_error_has_the_papers_magnitude_and_a_uniform_direction():
+    pool = Pool(3, n_envs=2000, seed=3)
+    pool.reset()
+    error = (pool.observed_xy_cm - pool.xy_cm).reshape(-1, 2)
+    magnitude = np.hypot(*error.T)
+    assert magnitude.mean() == pytest.approx(4.0, abs=0.03)
+    assert magnitude.std() == pytest.approx(0.5, abs=0.03)
+    assert np.abs(error.mean(axis=0)).max() < 0.15
+
+
+def test_motion_error_has_the_papers_magnitude():
+    model = replace(ModelConfig(walls="none"), obs_noise_mean_cm=0.0, obs_noise_std_cm=0.0)
+    pool = Pool(3, n_envs=2000, seed=3, model=model, formation=Formation.make(3, 80.0))
+    pool.reset()
+    before = pool.xy_cm.copy()
+    heading = pool.heading_rad.copy()
+    stop = action_index("low", "straight")
+    pool.step(np.full((2000, 3), stop))
+    expected = before + DELTA_P_CM[stop] * np.stack([np.cos(heading), np.sin(heading)], axis=-1)
+    magnitude = np.hypot(*(pool.xy_cm - expected).reshape(-1, 2).T)
+    assert magnitude.mean() == pytest.approx(0.5, abs=0.01)
+    assert magnitude.std() == pytest.approx(0.1, abs=0.01)
+
+
+def test_episode_start_follows_the_paper():
+    task = TaskConfig()
+    pool = Pool(3, n_envs=500, seed=1, model=ModelConfig(walls="none"), task=task)
+    pool.reset()
+    assert 60 <= pool.radius_cm.min() and pool.radius_cm.max() <= 90
+    true = pool.true_observation()
+    assert np.abs(true[..., 2]).max() <= 20 + 1e-9
+    assert np.abs(true[..., 0]).max() <= 0.2 * np.pi + 1e-9
+    assert pool.step_count.max() == 0
+
+
+def test_walls_keep_fish_in_the_pool():
+    pool = Pool(2, formation=Formation.make(2, 80.0), model=ModelConfig().noiseless())
+    pool.set_poses(np.array([[[299.5, 100.0], [150.0, 0.2]]]), np.array([[0.0, -np.pi / 2]]))
+    for _ in range(10):
+        pool.step(np.full((1, 2), action_index("high", "straight")))
+    assert pool.xy_cm[0, 0, 0] == 300.0 and pool.xy_cm[0, 1, 1] == 0.0
+
+
+def test_reward_is_the_papers_formula_on_the_observation():
+    obs = np.zeros(11)
+    obs[2], obs[3], obs[4], obs[9], obs[10] = -3.0, 50.0, 70.0, 55.0, 60.0
+    assert reward(obs) == -3.0 - 5.0 - 10.0
+
+
+def test_a_new_formation_takes_effect_at_once():
+    pool = Pool(3, seed=0, formation=Formation.make(3, 80.0))
+    pool.reset()
+    pool.set_formation(Formation.make(3, 60.0, "isosceles_right"))
+    np.testing.assert_allclose(sorted(pool.expected_cm[0][np.triu_indices(3, 1)]), [60 * 2**0.5] * 2 + [120.0])
+    assert pool.formation().radius_cm == 60.0
+
+
+@pytest.mark.parametrize(
+    ("call", "message"),
+    [
+        (lambda p: p.step(np.array([[0, 15, 1]])), "action index must be an integer 0..14, got 15"),
+        (lambda p: p.step(np.array([[0, 1]])), "actions must have shape \\(1, 3\\)"),
+        (lambda p: p.set_poses(np.full((1, 3, 2), np.nan), np.zeros((1, 3))), "xy_cm must be finite, got nan"),
+        (lambda p: p.set_poses(np.zeros((1, 3, 2)), np.array([[0, np.inf, 0]])), "heading_rad must be finite"),
+        (lambda p: p.set_formation(Formation.make(4, 80.0)), "formation has 4 slots but the pool has 3 fish"),
+    ],
+)
+def test_bad_input_raises_a_clear_error_and_changes_nothing(call, message):
+    pool = Pool(3, seed=0, formation=Formation.make(3, 80.0))
+    pool.reset()
+    before = (pool.xy_cm.copy(), pool.heading_rad.copy(), pool.obs.copy(), pool.step_count.copy())
+    with pytest.raises(ShoalError, match=message):
+        call(pool)
+    after = (pool.xy_cm, pool.heading_rad, pool.obs, pool.step_count)
+    assert all(np.array_equal(x, y) for x, y in zip(before, after, strict=True))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"n_fish": 1}, "number of fish must be an integer >= 2, got 1"),
+        ({"n_fish": 3, "n_envs": 0}, "n_envs must be an integer >= 1, got 0"),
+        ({"n_fish": 3, "slots": [0.0, 1.0]}, "one angle per fish"),
+        ({"n_fish": 3, "fish_ids": [1, 1, 2]}, "fish_ids must be 3 distinct integers"),
+    ],
+)
+def test_bad_pool_parameters_are_refused(kwargs, message):
+    with pytest.raises(ShoalError, match=message):
+        Pool(**kwargs)
+
+
+def test_bad_model_and_task_parameters_are_refused():
+    with pytest.raises(ShoalError, match="dynamics must be one of table, cpg, got 'euler'"):
+        ModelConfig(dynamics="euler")
+    with pytest.raises(ShoalError, match="obs_noise_mean_cm must be a finite number >= 0, got -1"):
+        ModelConfig(obs_noise_mean_cm=-1)
+    with pytest.raises(ShoalError, match="perceptual_radius_cm must be a finite number > 0, got -1"):
+        TaskConfig(perceptual_radius_cm=-1)
+    with pytest.raises(ShoalError, match="direction must be one of ccw, cw, got 'up'"):
+        TaskConfig(direction="up")
+
+
+def test_step_before_reset_is_refused():
+    with pytest.raises(ShoalError, match="step\\(\\) before reset\\(\\)"):
+        Pool(3).step(np.zeros((1, 3), dtype=int))
