@@ -3,7 +3,7 @@
 from simhub.actions import ACTIONS, N_ACTIONS, STEP_HZ, Action, action, action_index
 from simhub.config import ModelConfig, TaskConfig
 from simhub.core import Pool, StepResult
-from simhub.episode import EpisodeResult, Policy, run_episode
+from simhub.episode import EpisodeResult, Policy, run_episode, run_episodes
 from simhub.errors import ShoalError
 from simhub.formation import Formation
 from simhub.observation import OBS_FIELDS, OBS_LAYOUT_VERSION, OBS_SIZE, observe, reward
@@ -38,4 +38,5 @@ __all__ = [
     "parallel_env",
     "reward",
     "run_episode",
+    "run_episodes",
 ]

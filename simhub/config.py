@@ -19,6 +19,7 @@ WALLS = ("clamp", "none")
 NEIGHBOURS = ("nearest", "ring")
 DIRECTIONS = ("ccw", "cw")
 START_ORDERS = ("slot", "random")
+SLOT_SAMPLING = ("fixed", "random_arcs")
 REWARD_SOURCES = ("observed", "true")
 
 
@@ -114,6 +115,10 @@ class TaskConfig:
     """'slot': random angular positions placed around the circle in slot order; 'random': any order."""
     body_width_cm: float = 10.0
     """Two fish whose centres are closer than this count as a near-collision."""
+    slot_sampling: str = "fixed"
+    """'fixed': the pool's slots every episode; 'random_arcs': each episode draws random arcs between slots."""
+    min_arc_rad: float = np.pi / 6
+    """Smallest arc between neighbouring slots under 'random_arcs' (30 deg: a decagon's 36 deg is inside)."""
 
     def __post_init__(self) -> None:
         require_positive("perceptual_radius_cm", self.perceptual_radius_cm)
@@ -122,6 +127,8 @@ class TaskConfig:
         require_choice("neighbours", self.neighbours, NEIGHBOURS)
         require_choice("reward_from", self.reward_from, REWARD_SOURCES)
         require_choice("start_order", self.start_order, START_ORDERS)
+        require_choice("slot_sampling", self.slot_sampling, SLOT_SAMPLING)
+        require_positive("min_arc_rad", self.min_arc_rad)
         if int(self.episode_steps) != self.episode_steps or self.episode_steps < 1:
             raise ShoalError(f"episode_steps must be an integer >= 1, got {self.episode_steps!r}")
         for name in ("radius_range_cm", "start_offset_range_cm", "start_heading_range_rad"):

@@ -27,7 +27,7 @@ from simhub.observation import observe, reward
 # Noise channels of a step key: observation error at step k, motion error of step k -> k+1.
 _OBS_CHANNELS = (0, 1, 2)
 _MOTION_CHANNELS = (3, 4, 5)
-_RESET_CHANNELS = (6, 7, 8)
+_RESET_CHANNELS = (6, 7, 8, 9)
 
 
 class StepResult(NamedTuple):
@@ -127,16 +127,19 @@ class Pool:
             self._ring = ring_neighbours(slots, self.task.direction_sign)
 
     # --- episode start ---------------------------------------------------------------------
-    def reset(self, seed: int | None = None) -> np.ndarray:
+    def reset(self, seed: int | None = None, episode: int | None = None) -> np.ndarray:
         """Start a new episode in every environment as the paper does; returns observations (B, N, 11).
 
-        With `seed`, environment b is reseeded to seed + b and its episode counter restarts.
+        With `seed`, environment b is reseeded to seed + b and its episode counter restarts;
+        `episode` sets the counter (resuming a training run draws the episodes it would have).
         """
         if seed is not None:
             self.seeds = np.asarray(seed, dtype=np.uint64) + np.arange(self.n_envs, dtype=np.uint64)
             self.episode[:] = 0
         elif self._episodes_started:
             self.episode += np.uint64(1)
+        if episode is not None:
+            self.episode[:] = episode
         self._episodes_started = True
         self.step_count[:] = 0
         key = noise.step_keys(self.seeds, self.episode, np.full(self.n_envs, noise.RESET_STEP, dtype=np.uint64))
@@ -144,8 +147,10 @@ class Pool:
         if self._fixed_formation is None:
             low, high = task.radius_range_cm
             self.radius_cm = low + (high - low) * noise.uniforms(key, self._radius_lane)[:, 0, 0]
-        self._refresh_formation()
         u = noise.uniforms(key, self._reset_lanes)
+        if task.slot_sampling == "random_arcs":
+            self.slot_angles_rad = self._random_slots(u[..., 3])
+        self._refresh_formation()
         s = task.direction_sign
         if task.start_order == "slot":
             # Random angular positions, given to the fish in the cyclic order of their slots.
@@ -165,6 +170,17 @@ class Pool:
         self._apply_walls()
         self._observe()
         return self.obs
+
+    def _random_slots(self, u: np.ndarray) -> np.ndarray:
+        """Slots with Dirichlet(1) arcs above the minimum arc, from one uniform per fish (B, N)."""
+        spare = TWO_PI - self.n_fish * self.task.min_arc_rad
+        if spare <= 0:
+            raise ShoalError(
+                f"min_arc_rad {self.task.min_arc_rad:.3f} leaves no room for {self.n_fish} fish on the circle"
+            )
+        exponential = -np.log1p(-u)
+        arcs = self.task.min_arc_rad + spare * exponential / exponential.sum(axis=-1, keepdims=True)
+        return np.concatenate([np.zeros((self.n_envs, 1)), np.cumsum(arcs[:, :-1], axis=-1)], axis=-1)
 
     def set_poses(self, xy_cm: np.ndarray, heading_rad: np.ndarray) -> np.ndarray:
         """Place the fish at given true poses, (B, N, 2) cm and (B, N) rad; returns observations."""

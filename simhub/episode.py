@@ -1,4 +1,4 @@
-"""One evaluated episode in one pool: a policy's actions, the true trajectories, and the error ROWs."""
+"""Evaluated episodes: a policy's actions in B pools at once, the true trajectories, and the error ROWs."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from simhub.metrics import WINDOWS, error_row, near_pairs, window_slice
 
 
 class Policy(Protocol):
-    """Anything that maps an (N, 11) observation array to N action indices."""
+    """Anything that maps (..., N, 11) observations to (..., N) action indices."""
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Greedy action index (0..14) for each fish."""
@@ -40,11 +40,10 @@ class EpisodeResult:
         return self.poses.shape[1]
 
     def rows(self) -> list[dict]:
-        """One error ROW per window ('full', 'steady') over the steps after the start."""
+        """One error ROW per window ('full', 'steady') over steps 1..T, the states the actions led to."""
         n_steps = len(self.actions)
         rows = []
         for window in WINDOWS:
-            # Errors at steps 1..T: the state each action led to.
             s = window_slice(window, n_steps)
             rows.append(
                 error_row(
@@ -58,47 +57,67 @@ class EpisodeResult:
         return rows
 
 
-def run_episode(
+def run_episodes(
     policy: Policy,
     n_fish: int,
     steps: int,
+    episodes: int = 1,
     seed: int = 0,
     radius_cm: float | None = None,
     slots: str | list[float] = "equal",
     model: ModelConfig | None = None,
     task: TaskConfig | None = None,
     progress: bool = False,
-) -> EpisodeResult:
-    """Run `policy` for `steps` steps from the paper's random start; R_C ~ U(60, 90) unless given."""
+) -> list[EpisodeResult]:
+    """Run `policy` in `episodes` pools at once (episode e seeded seed + e) from the paper's random start.
+
+    R_C ~ U(60, 90) per episode unless `radius_cm` is given.
+    """
     if isinstance(steps, bool) or int(steps) != steps or steps < 1:
         raise ShoalError(f"steps must be an integer >= 1, got {steps!r}")
     formation = None if radius_cm is None else Formation.make(n_fish, radius_cm, slots)
-    pool = Pool(n_fish, n_envs=1, seed=seed, model=model, task=task, formation=formation, slots=slots)
+    pool = Pool(n_fish, n_envs=episodes, seed=seed, model=model, task=task, formation=formation, slots=slots)
     obs = pool.reset()
-    body_width = pool.task.body_width_cm
-    poses = np.zeros((steps + 1, n_fish, 3))
-    tracking = np.zeros((steps + 1, n_fish))
-    formation_sq = np.zeros((steps + 1, n_fish))
-    onsets = np.zeros(steps + 1, dtype=np.int64)
-    actions = np.zeros((steps, n_fish), dtype=np.int64)
+    n_pairs = n_fish * (n_fish - 1) // 2
+    poses = np.zeros((steps + 1, episodes, n_fish, 3))
+    tracking = np.zeros((steps + 1, episodes, n_fish))
+    formation_sq = np.zeros((steps + 1, episodes, n_fish))
+    onsets = np.zeros((steps + 1, episodes), dtype=np.int64)
+    actions = np.zeros((steps, episodes, n_fish), dtype=np.int64)
 
     def record(k: int, was_near: np.ndarray) -> np.ndarray:
-        poses[k, :, :2], poses[k, :, 2] = pool.xy_cm[0], pool.heading_rad[0]
+        poses[k, ..., :2], poses[k, ..., 2] = pool.xy_cm, pool.heading_rad
         err = pool.errors()
-        tracking[k], formation_sq[k] = err.tracking_sq_cm2[0], err.formation_sq_cm2[0]
-        near = near_pairs(err.distances_cm, body_width)[0]
-        onsets[k] = int(np.sum(near & ~was_near))
+        tracking[k], formation_sq[k] = err.tracking_sq_cm2, err.formation_sq_cm2
+        near = near_pairs(err.distances_cm, pool.task.body_width_cm)
+        onsets[k] = np.sum(near & ~was_near, axis=-1)
         return near
 
-    near = record(0, np.zeros(n_fish * (n_fish - 1) // 2, dtype=bool))
+    near = record(0, np.zeros((episodes, n_pairs), dtype=bool))
     iterator = range(steps)
     if progress:
         from tqdm import tqdm
 
         iterator = tqdm(iterator, desc="sim", unit="step", leave=False, disable=None)
     for k in iterator:
-        a = np.asarray(policy.act(obs[0]))
+        a = np.asarray(policy.act(obs))
         actions[k] = a
-        obs = pool.step(a[None, :]).obs
+        obs = pool.step(a).obs
         near = record(k + 1, near)
-    return EpisodeResult(pool.formation(0), poses, tracking, formation_sq, onsets, actions, seed)
+    return [
+        EpisodeResult(
+            pool.formation(e),
+            poses[:, e],
+            tracking[:, e],
+            formation_sq[:, e],
+            onsets[:, e],
+            actions[:, e],
+            seed + e,
+        )
+        for e in range(episodes)
+    ]
+
+
+def run_episode(policy: Policy, n_fish: int, steps: int, seed: int = 0, **options) -> EpisodeResult:
+    """One episode of `run_episodes`."""
+    return run_episodes(policy, n_fish, steps, episodes=1, seed=seed, **options)[0]

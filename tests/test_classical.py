@@ -35,7 +35,7 @@ def test_it_also_holds_other_formations_directions_and_dynamics(n_fish, options)
 def test_without_control_the_formation_is_not_held():
     class Straight:
         def act(self, obs):
-            return np.full(len(obs), 7)
+            return np.full(obs.shape[:-1], 7)
 
     rows = run_episode(Straight(), 4, 600, seed=0, radius_cm=80.0).rows()
     assert rows[1]["err_t_rms"] > 20.0
