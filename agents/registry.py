@@ -1,16 +1,30 @@
-"""Policies by name: `load_policy(name)` returns an object whose `act(obs)` maps (N, 11) to N actions."""
+"""Policies by name or path: `load_policy` returns an object whose `act(obs)` maps (..., N, 11) to (..., N) actions.
+
+Importing this module imports no torch: learned policies run from their exported numpy file.
+"""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from agents.classical import ClassicalController
+from agents.policy_file import NumpyPolicy, load_policy_file
 from simhub.errors import ShoalError
 
-POLICY_NAMES = ("classical",)
-"""Names `load_policy` resolves; learned policies and policy files come with the learning issue."""
+POLICY_DIR = Path(__file__).parent / "policies"
+DEFAULT_POLICY = POLICY_DIR / "default.npz"
+"""The shipped C2VDN policy (how it was made: agents/policies/README.md)."""
+POLICY_NAMES = ("classical", "default")
+"""Names `load_policy` resolves; anything else is read as a path to a policy file."""
 
 
-def load_policy(name: str, perceptual_radius_cm: float = 40.0) -> ClassicalController:
-    """The policy called `name`; the classical controller is told the R_E its observations use."""
-    if name == "classical":
+def load_policy(name_or_path: str | Path, perceptual_radius_cm: float = 40.0) -> ClassicalController | NumpyPolicy:
+    """'classical', 'default' (the shipped C2VDN policy), or the path of a policy file (.npz)."""
+    if name_or_path == "classical":
         return ClassicalController(perceptual_radius_cm=perceptual_radius_cm)
-    raise ShoalError(f"policy must be one of {', '.join(POLICY_NAMES)}, got {name!r}")
+    if name_or_path == "default":
+        return load_policy_file(DEFAULT_POLICY)
+    path = Path(name_or_path)
+    if not path.exists():
+        raise ShoalError(f"policy must be one of {', '.join(POLICY_NAMES)} or a policy file, got {str(name_or_path)!r}")
+    return load_policy_file(path)

@@ -7,6 +7,7 @@ import json
 import math
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from shoal import __version__
 from simhub.errors import ShoalError
@@ -39,7 +40,9 @@ def _add_sim_arguments(p: argparse.ArgumentParser, fish: int, steps: int, radius
     from simhub.config import DIRECTIONS, DYNAMICS, NEIGHBOURS
 
     p.add_argument("--fish", type=int, default=fish, help=f"number of fish, >= 2 (default {fish})")
-    p.add_argument("--policy", default="classical", help="controller: classical (default)")
+    p.add_argument(
+        "--policy", default="classical", help="classical (default), default (shipped C2VDN) or a policy file"
+    )
     p.add_argument("--steps", type=int, default=steps, help=f"steps of 1/25 s (default {steps})")
     p.add_argument("--seed", type=int, default=0, help="seed of the episode start and the noise (default 0)")
     p.add_argument(
@@ -123,6 +126,81 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return cmd_sim(args)
 
 
+def cmd_train(args: argparse.Namespace) -> int:
+    """Train one algorithm in the batched pool and export its numpy policy."""
+    try:
+        from agents.train import TrainSettings, train
+    except ModuleNotFoundError as exc:
+        if exc.name == "torch":
+            raise ShoalError("shoal train needs torch: python -m pip install -e '.[train]'") from None
+        raise
+    overrides = {}
+    for item in args.set or []:
+        key, _, value = item.partition("=")
+        try:
+            overrides[key] = json.loads(value)
+        except json.JSONDecodeError:
+            raise ShoalError(f"--set expects KEY=JSON_VALUE, got {item!r}") from None
+    settings = TrainSettings(
+        algo=args.algo,
+        n_fish=args.fish,
+        episodes=args.episodes,
+        seed=args.seed,
+        n_envs=args.envs,
+        slot_sampling=args.formations,
+        dynamics=args.dynamics,
+    )
+    result = train(settings, args.out, resume=args.resume, config_overrides=overrides)
+    print(
+        f"trained {args.algo}: {result.episodes} episodes in {result.wall_s:.1f} s; "
+        f"last-10% mean episode reward {result.final_reward:.1f}\n"
+        f"policy {result.policy_path}; log {result.out_dir / 'train.csv'}; curve {result.out_dir / 'curve.png'}"
+    )
+    return 0
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    """The paper's scalability experiment for one policy."""
+    from agents import load_policy
+    from agents.evaluate import evaluate, format_rows
+    from simhub import ModelConfig, TaskConfig
+
+    task = TaskConfig(neighbours=args.neighbours)
+    policy = load_policy(args.policy, perceptual_radius_cm=task.perceptual_radius_cm)
+    name = args.policy if args.policy in ("classical", "default") else getattr(policy, "name", args.policy)
+    rows = evaluate(
+        policy,
+        name,
+        args.fish or [4, 10],
+        args.radius,
+        args.episodes,
+        args.seed,
+        args.steps,
+        model=ModelConfig(dynamics=args.dynamics),
+        task=task,
+        progress=not args.json,
+    )
+    print(json.dumps({"results": rows}) if args.json else format_rows(rows))
+    return 0
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    """Train all five algorithms over seeds and write the Table II analogue."""
+    try:
+        from agents.reproduce import ALGORITHM_ORDER, ReproduceSettings, reproduce
+    except ModuleNotFoundError as exc:
+        if exc.name == "torch":
+            raise ShoalError("shoal reproduce needs torch: python -m pip install -e '.[train]'") from None
+        raise
+    settings = ReproduceSettings(
+        seeds=args.seeds, episodes=args.episodes, eval_episodes=args.eval_episodes, workers=args.workers
+    )
+    summary = reproduce(settings, args.out, tuple(args.algo) if args.algo else ALGORITHM_ORDER)
+    print((Path(args.out) / "table2.md").read_text())
+    print(f"wall time {summary['wall_s'] / 60:.1f} min; files in {args.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The `shoal` parser with one subparser per subcommand."""
     parser = _Parser(prog="shoal", description="Circle formation of fish-like robots: simulate, control, record.")
@@ -134,6 +212,46 @@ def build_parser() -> argparse.ArgumentParser:
     demo = sub.add_parser("demo", help="the main job: 4 fish on R_C = 80 cm for 1500 steps, with a plot")
     _add_sim_arguments(demo, fish=4, steps=1500, radius=80.0)
     demo.set_defaults(func=cmd_demo, plot=DEMO_PLOT)
+
+    algos = ("c2vdn", "vdn", "dqn", "ddpg", "maddpg")
+    train = sub.add_parser("train", help="train C2VDN or a baseline in the batched pool; export a numpy policy")
+    train.add_argument("--algo", choices=algos, required=True, help="algorithm")
+    train.add_argument("--fish", type=int, default=3, help="agents trained together (default 3)")
+    train.add_argument("--episodes", type=int, default=1500, help="episodes of 300 steps (default 1500)")
+    train.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    train.add_argument("--out", required=True, help="output folder")
+    train.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
+    train.add_argument("--envs", type=int, default=16, help="episodes rolled out at once (default 16)")
+    train.add_argument(
+        "--formations",
+        choices=("random_arcs", "fixed"),
+        default="random_arcs",
+        help="random slot arcs per episode (default) or equal spacing",
+    )
+    train.add_argument("--dynamics", choices=("table", "cpg"), default="table", help="fish model dynamics")
+    train.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a hyperparameter, e.g. gamma=0.99")
+    train.set_defaults(func=cmd_train)
+
+    ev = sub.add_parser("eval", help="the paper's scalability experiment: K episodes on 4 and 10 fish")
+    ev.add_argument("--policy", default="default", help="default (shipped C2VDN), classical or a policy file")
+    ev.add_argument("--fish", type=int, action="append", help="fish count, repeatable (default 4 and 10)")
+    ev.add_argument("--radius", type=float, default=80.0, help="R_C in cm (default 80)")
+    ev.add_argument("--episodes", type=int, default=10, help="episodes per fish count (default 10)")
+    ev.add_argument("--steps", type=int, default=1500, help="steps per episode (default 1500 = 60 s)")
+    ev.add_argument("--seed", type=int, default=0, help="seed of the first episode (default 0)")
+    ev.add_argument("--dynamics", choices=("table", "cpg"), default="table", help="fish model dynamics")
+    ev.add_argument("--neighbours", choices=("nearest", "ring"), default="nearest", help="neighbour rule")
+    ev.add_argument("--json", action="store_true", help='print {"results": [ROW, ...]}')
+    ev.set_defaults(func=cmd_eval)
+
+    rep = sub.add_parser("reproduce", help="train all five algorithms over seeds; write the Table II analogue")
+    rep.add_argument("--seeds", type=int, default=5, help="seeds per algorithm (default 5)")
+    rep.add_argument("--out", required=True, help="output folder (an interrupted run continues there)")
+    rep.add_argument("--episodes", type=int, default=1500, help="training episodes per run (default 1500)")
+    rep.add_argument("--eval-episodes", type=int, default=10, help="evaluation episodes per fish count")
+    rep.add_argument("--workers", type=int, default=2, help="training processes at once (default 2)")
+    rep.add_argument("--algo", action="append", choices=algos, help="only these algorithms (default all five)")
+    rep.set_defaults(func=cmd_reproduce)
     return parser
 
 

@@ -1,0 +1,21 @@
+"""DQN: independent learners, each agent's own Q network trained on its own reward r_i."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from agents.value_based import ValueConfig
+from agents.vdn import VDN
+
+
+@dataclass(frozen=True)
+class DQNConfig(ValueConfig):
+    """DQN uses the shared value-based settings unchanged."""
+
+
+class DQN(VDN):
+    """VDN's networks without the sum: the TD error is taken per agent against r_i."""
+
+    name = "dqn"
+    config_class = DQNConfig
+    team_reward = False

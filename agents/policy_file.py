@@ -1,0 +1,168 @@
+"""The exported policy: a .npz file of plain arrays plus JSON metadata, and its numpy forward (no torch).
+
+A file records its format, the algorithm that trained it, the observation layout and
+feature versions, the action table it was trained for, and how fish map to its per-agent
+streams (fish i uses stream i mod n_streams). Loading refuses a file made for anything else.
+
+Networks are stacks of dense layers with ReLU between them. 'streams' holds one network per
+agent (weights (S, in, out)); 'value', if present, is one network shared by all agents.
+Heads: 'q' (streams give Q), 'dueling' (Q = V + A - mean(A), C2VDN), 'actor' (streams give logits).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from agents.features import FEATURE_VERSION, features
+from simhub.actions import DELTA_ALPHA_TABLE_RAD, DELTA_P_CM, N_ACTIONS
+from simhub.errors import ShoalError
+from simhub.observation import OBS_FIELDS, OBS_LAYOUT_VERSION
+
+POLICY_FORMAT = "shoal-policy"
+POLICY_FORMAT_VERSION = 1
+HEADS = ("q", "dueling", "actor")
+
+
+def action_table() -> list[list[float]]:
+    """The (delta_p cm, delta_alpha rad as printed) rows of Table I this shoal uses, by action index."""
+    return [[float(p), float(a)] for p, a in zip(DELTA_P_CM, DELTA_ALPHA_TABLE_RAD, strict=True)]
+
+
+@dataclass
+class PolicyWeights:
+    """Dense layers as numpy arrays: per-agent streams [(W (S, in, out), b (S, out)), ...], optional shared value."""
+
+    head: str
+    streams: list[tuple[np.ndarray, np.ndarray]]
+    value: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)
+
+    @property
+    def n_streams(self) -> int:
+        """Number of per-agent streams (the number of agents trained)."""
+        return self.streams[0][0].shape[0]
+
+
+def _dense_stack(x: np.ndarray, layers: list[tuple[np.ndarray, np.ndarray]], per_fish: bool) -> np.ndarray:
+    for k, (w, b) in enumerate(layers):
+        # Per fish: (..., N, 1, in) @ (N, in, out) -> (..., N, out), one small matmul per fish.
+        x = (np.matmul(x[..., None, :], w)[..., 0, :] if per_fish else x @ w) + b
+        if k < len(layers) - 1:
+            x = np.maximum(x, 0.0)
+    return x
+
+
+class NumpyPolicy:
+    """A trained policy run with numpy alone: `act` maps (..., N, 11) observations to (..., N) actions."""
+
+    def __init__(self, weights: PolicyWeights, meta: dict) -> None:
+        if weights.head not in HEADS:
+            raise ShoalError(f"policy head must be one of {', '.join(HEADS)}, got {weights.head!r}")
+        self.weights = weights
+        self.meta = meta
+        self.name = meta.get("name", meta.get("algorithm", "policy"))
+        self._per_fish: dict[tuple[int, ...], list[tuple[np.ndarray, np.ndarray]]] = {}
+
+    @property
+    def algorithm(self) -> str:
+        """The algorithm that trained this policy."""
+        return self.meta["algorithm"]
+
+    def _streams_for(self, fish_ids: tuple[int, ...]) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Each fish's stream weights: fish i uses stream i mod n_streams."""
+        if fish_ids not in self._per_fish:
+            index = np.asarray(fish_ids) % self.weights.n_streams
+            self._per_fish[fish_ids] = [(w[index], b[index]) for w, b in self.weights.streams]
+        return self._per_fish[fish_ids]
+
+    def q_values(self, obs: np.ndarray, fish_ids: np.ndarray | list[int] | None = None) -> np.ndarray:
+        """(..., N, 15): Q values ('q', 'dueling') or logits ('actor') of each fish's stream.
+
+        Fish k of the N is fish `fish_ids[k]` (default k): a fish process passes its own id.
+        """
+        obs = np.asarray(obs)
+        if obs.ndim < 2 or obs.shape[-1] != len(OBS_FIELDS):
+            raise ShoalError(f"observations must be (..., N, {len(OBS_FIELDS)}), got shape {obs.shape}")
+        ids = tuple(range(obs.shape[-2])) if fish_ids is None else tuple(int(i) for i in fish_ids)
+        if len(ids) != obs.shape[-2]:
+            raise ShoalError(f"fish_ids must name each of the {obs.shape[-2]} fish, got {len(ids)}")
+        x = features(obs).astype(np.float64)
+        out = _dense_stack(x, self._streams_for(ids), per_fish=True)
+        if self.weights.head == "dueling":
+            value = _dense_stack(x, self.weights.value, per_fish=False)
+            out = value + out - out.mean(axis=-1, keepdims=True)
+        return out
+
+    def act(self, obs: np.ndarray, fish_ids: np.ndarray | list[int] | None = None) -> np.ndarray:
+        """Greedy action index of each fish."""
+        return np.argmax(self.q_values(obs, fish_ids), axis=-1)
+
+
+def save_policy(path: str | Path, weights: PolicyWeights, algorithm: str, extra: dict | None = None) -> Path:
+    """Write a policy file (.npz) and return its path."""
+    meta = {
+        "format": POLICY_FORMAT,
+        "format_version": POLICY_FORMAT_VERSION,
+        "algorithm": algorithm,
+        "head": weights.head,
+        "obs_layout_version": OBS_LAYOUT_VERSION,
+        "obs_fields": list(OBS_FIELDS),
+        "feature_version": FEATURE_VERSION,
+        "n_actions": N_ACTIONS,
+        "action_table": action_table(),
+        "n_streams": weights.n_streams,
+        "stream_rule": "fish i uses stream i mod n_streams",
+        **(extra or {}),
+    }
+    arrays: dict[str, np.ndarray] = {"meta": np.array(json.dumps(meta))}
+    for group, layers in (("streams", weights.streams), ("value", weights.value)):
+        for k, (w, b) in enumerate(layers):
+            arrays[f"{group}/{k}/W"] = np.asarray(w, dtype=np.float32)
+            arrays[f"{group}/{k}/b"] = np.asarray(b, dtype=np.float32)
+    path = Path(path)
+    with open(path, "wb") as f:
+        np.savez(f, **arrays)
+    return path
+
+
+def _check(meta: dict, key: str, expected, path: Path, what: str) -> None:
+    got = meta.get(key)
+    if got != expected:
+        raise ShoalError(f"policy file {path} is for {what} {got!r}; this shoal expects {expected!r}")
+
+
+def load_policy_file(path: str | Path) -> NumpyPolicy:
+    """Read a policy file, refusing one of another format, layout or action table."""
+    path = Path(path)
+    if not path.is_file():
+        raise ShoalError(f"policy file {path} does not exist")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+        meta = json.loads(str(arrays.pop("meta")))
+    except (OSError, ValueError, KeyError, EOFError) as exc:
+        raise ShoalError(f"policy file {path} is not a shoal policy (.npz with metadata): {exc}") from None
+    if not isinstance(meta, dict) or meta.get("format") != POLICY_FORMAT:
+        raise ShoalError(f"policy file {path} is not a shoal policy: format {meta.get('format')!r}")
+    _check(meta, "format_version", POLICY_FORMAT_VERSION, path, "policy format version")
+    _check(meta, "obs_layout_version", OBS_LAYOUT_VERSION, path, "observation layout version")
+    _check(meta, "feature_version", FEATURE_VERSION, path, "feature version")
+    _check(meta, "n_actions", N_ACTIONS, path, "number of actions")
+    table = np.asarray(meta.get("action_table", []), dtype=float)
+    if table.shape != (N_ACTIONS, 2) or not np.allclose(table, action_table()):
+        raise ShoalError(f"policy file {path} was trained for another action table than Table I")
+
+    def layers(group: str) -> list[tuple[np.ndarray, np.ndarray]]:
+        out, k = [], 0
+        while f"{group}/{k}/W" in arrays:
+            out.append((arrays[f"{group}/{k}/W"].astype(np.float64), arrays[f"{group}/{k}/b"].astype(np.float64)))
+            k += 1
+        return out
+
+    streams = layers("streams")
+    if not streams:
+        raise ShoalError(f"policy file {path} has no network weights")
+    return NumpyPolicy(PolicyWeights(meta["head"], streams, layers("value")), meta)

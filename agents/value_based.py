@@ -1,0 +1,77 @@
+"""What C2VDN, VDN and DQN share: per-agent Q values, double-Q targets, a Huber TD loss, soft target updates.
+
+Each subclass says how its Q values are made (`q_values`) and whether the TD error is taken
+on the team's sum (C2VDN, VDN: Q_tot = sum_i Q_i against sum_i r_i) or per agent (DQN).
+"""
+
+from __future__ import annotations
+
+import copy
+from abc import abstractmethod
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F  # noqa: N812
+from torch import nn
+
+from agents.common import Algorithm, BaseConfig, Batch, soft_update
+
+
+@dataclass(frozen=True)
+class ValueConfig(BaseConfig):
+    """Value-based settings on top of BaseConfig."""
+
+    double_q: bool = True
+    """Choose the next action with the online network and value it with the target network."""
+    huber_delta: float = 1.0
+    """TD errors beyond this (in scaled reward units) are penalised linearly, not squared."""
+
+
+class ValueBased(Algorithm):
+    """An algorithm whose policy is argmax_a Q_i(o_i, a)."""
+
+    config: ValueConfig
+
+    def __init__(self, n_agents: int, n_features: int, config: ValueConfig, seed: int = 0) -> None:
+        super().__init__(n_agents, n_features, config, seed)
+        torch.manual_seed(seed)
+        self.online = self.build()
+        self.target = copy.deepcopy(self.online)
+        self.optimiser = torch.optim.Adam(self.online.parameters(), lr=config.lr, foreach=True)
+
+    @abstractmethod
+    def build(self) -> nn.ModuleDict:
+        """The online networks."""
+
+    @abstractmethod
+    def q_values(self, nets: nn.ModuleDict, features: torch.Tensor) -> torch.Tensor:
+        """(B, N, 15) Q values of each agent."""
+
+    def greedy_scores(self, features: torch.Tensor) -> torch.Tensor:
+        return self.q_values(self.online, features)
+
+    def update(self, batch: Batch) -> dict[str, float]:
+        cfg = self.config
+        n = len(batch.features)
+        if cfg.double_q:  # one online pass over this and next features: the next half chooses the action
+            online_q = self.q_values(self.online, torch.cat([batch.features, batch.next_features]))
+            q_all, chooser = online_q[:n], online_q[n:].detach()
+        else:
+            q_all = self.q_values(self.online, batch.features)
+        q = q_all.gather(-1, batch.actions[..., None]).squeeze(-1)
+        with torch.no_grad():
+            next_target = self.q_values(self.target, batch.next_features)
+            if not cfg.double_q:
+                chooser = next_target
+            next_q = next_target.gather(-1, chooser.argmax(dim=-1, keepdim=True)).squeeze(-1)
+            reward = batch.rewards * cfg.reward_scale
+        if self.team_reward:
+            q, next_q, reward = q.sum(-1), next_q.sum(-1), reward.sum(-1)
+        td_target = reward + cfg.gamma**cfg.n_step * next_q
+        loss = F.huber_loss(q, td_target, delta=cfg.huber_delta)
+        self._step(self.optimiser, loss, self.online.parameters())
+        soft_update(self.target, self.online, cfg.tau)
+        return {"td_loss": loss.item(), "q_mean": q.mean().item()}
+
+    def modules(self) -> dict:
+        return {"online": self.online, "target": self.target, "optimiser": self.optimiser}

@@ -1,0 +1,148 @@
+"""Learning: every registered algorithm trains, beats a random policy, exports a numpy policy that matches torch."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch", reason="the learning tests need torch (the dev extra installs it)")
+
+from agents import load_policy  # noqa: E402
+from agents.algorithms import ALGORITHMS  # noqa: E402
+from agents.features import N_FEATURES, features  # noqa: E402
+from agents.policy_file import load_policy_file, save_policy  # noqa: E402
+from agents.train import TrainSettings, train  # noqa: E402
+from simhub import Pool, ShoalError, run_episodes  # noqa: E402
+
+QUICK = {"warmup": 1000, "buffer_size": 20_000}
+
+
+class RandomPolicy:
+    def __init__(self, seed):
+        self.rng = np.random.default_rng(seed)
+
+    def act(self, obs):
+        return self.rng.integers(0, 15, obs.shape[:-1])
+
+
+def _formation_error(policy, n_fish=3):
+    results = run_episodes(policy, n_fish, 300, episodes=4, seed=77, radius_cm=75.0)
+    return float(np.mean([r.rows()[0]["err_t_rms"] + r.rows()[0]["err_f_rms"] for r in results]))
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """A short training of every algorithm on one seed, shared by the tests below."""
+    runs = {}
+    for name in ALGORITHMS:
+        out = tmp_path_factory.mktemp(name)
+        settings = TrainSettings(algo=name, episodes=64, seed=3, checkpoint_every=1)
+        runs[name] = (train(settings, out, progress=False, config_overrides=QUICK), settings, out)
+    return runs
+
+
+@pytest.mark.parametrize("name", list(ALGORITHMS))
+def test_a_short_training_beats_a_random_policy(trained, name):
+    result, _, out = trained[name]
+    assert (out / "train.csv").read_text().count("\n") == 65
+    assert (out / "curve.png").read_bytes()[:4] == b"\x89PNG"
+    learned = _formation_error(load_policy(result.policy_path))
+    random = _formation_error(RandomPolicy(0))
+    assert learned < random, (learned, random)
+
+
+@pytest.mark.parametrize("name", list(ALGORITHMS))
+def test_numpy_export_matches_torch_within_1e_5(trained, name, tmp_path):
+    from agents.algorithms import algorithm_class
+
+    _, settings, out = trained[name]
+    cls = algorithm_class(name)
+    algo = cls(3, N_FEATURES, cls.config_class(), seed=0)
+    state = torch.load(out / "checkpoint.pt", weights_only=True)
+    algo.load_state_dict(state["algo_state"])
+    policy = load_policy_file(save_policy(tmp_path / "p.npz", algo.export(), name))
+    pool = Pool(3, n_envs=64, seed=5)
+    obs = pool.reset()
+    for _ in range(30):
+        obs = pool.step(policy.act(obs)).obs
+    with torch.no_grad():
+        torch_scores = algo.greedy_scores(torch.from_numpy(features(obs))).numpy()
+    numpy_scores = policy.q_values(obs)
+    np.testing.assert_allclose(numpy_scores, torch_scores, atol=1e-5, rtol=1e-5)
+    assert np.array_equal(numpy_scores.argmax(-1), torch_scores.argmax(-1))
+
+
+def test_fish_i_uses_stream_i_mod_3_on_more_fish(trained):
+    policy = load_policy(trained["c2vdn"][0].policy_path)
+    pool = Pool(10, seed=1)
+    obs = pool.reset()[0]
+    scores10 = policy.q_values(obs)
+    for i in range(10):
+        # Put fish i's observation in position i mod 3 of a 3-fish batch: the same stream must answer.
+        three = np.repeat(obs[i : i + 1], 3, axis=0)
+        np.testing.assert_allclose(scores10[i], policy.q_values(three)[i % 3], atol=1e-12)
+    assert policy.act(obs).shape == (10,)
+
+
+def test_resume_continues_from_the_checkpoint(tmp_path):
+    settings = TrainSettings(algo="vdn", episodes=32, seed=1, checkpoint_every=1)
+    train(settings, tmp_path, progress=False, config_overrides=QUICK)
+    with pytest.raises(ShoalError, match="already holds a training run"):
+        train(settings, tmp_path, progress=False)
+    longer = TrainSettings(algo="vdn", episodes=48, seed=1, checkpoint_every=1)
+    result = train(longer, tmp_path, resume=True, progress=False, config_overrides=QUICK)
+    assert result.episodes == 48
+    episodes = [int(line.split(",")[0]) for line in (tmp_path / "train.csv").read_text().splitlines()[1:]]
+    assert episodes == list(range(1, 49))
+    with pytest.raises(ShoalError, match="checkpoint .* is for algo='vdn', not 'dqn'"):
+        train(TrainSettings(algo="dqn", episodes=48, seed=1), tmp_path, resume=True, progress=False)
+
+
+def test_a_corrupt_checkpoint_is_refused_and_left_as_it_was(tmp_path):
+    (tmp_path / "checkpoint.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(ShoalError, match="corrupt or not a shoal checkpoint"):
+        train(TrainSettings(algo="c2vdn", episodes=16), tmp_path, resume=True, progress=False)
+    assert (tmp_path / "checkpoint.pt").read_bytes() == b"not a checkpoint"
+    with pytest.raises(ShoalError, match="cannot resume: no checkpoint"):
+        train(TrainSettings(algo="c2vdn", episodes=16), tmp_path / "empty", resume=True, progress=False)
+
+
+def test_policy_files_of_another_layout_or_format_are_refused(trained, tmp_path):
+    source = trained["dqn"][0].policy_path
+    with np.load(source) as data:
+        arrays = {k: data[k] for k in data.files}
+    meta = json.loads(str(arrays["meta"]))
+    meta["obs_layout_version"] = 99
+    arrays["meta"] = np.array(json.dumps(meta))
+    other = tmp_path / "other.npz"
+    np.savez(other, **arrays)
+    with pytest.raises(ShoalError, match="is for observation layout version 99; this shoal expects 1"):
+        load_policy(other)
+    garbage = tmp_path / "garbage.npz"
+    garbage.write_text("hello")
+    with pytest.raises(ShoalError, match="is not a shoal policy"):
+        load_policy(garbage)
+    with pytest.raises(ShoalError, match="policy must be one of classical, default or a policy file"):
+        load_policy(tmp_path / "missing.npz")
+
+
+def test_load_policy_runs_with_torch_unimportable(trained):
+    path = trained["maddpg"][0].policy_path
+    code = f"""
+import sys
+sys.modules["torch"] = None  # any import of torch now fails
+import numpy as np
+from agents import load_policy
+from simhub import Pool
+for name in ({str(path)!r}, "classical", "default"):
+    policy = load_policy(name)
+    obs = Pool(4, seed=0).reset()[0]
+    actions = policy.act(obs)
+    assert actions.shape == (4,) and actions.min() >= 0 and actions.max() < 15
+print("ok", "torch" in sys.modules and sys.modules["torch"] is not None)
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "ok False"
