@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.features import FEATURE_VERSION, features
+from agents.obs_filter import ObservationFilter
 from simhub.actions import DELTA_ALPHA_TABLE_RAD, DELTA_P_CM, N_ACTIONS
 from simhub.errors import ShoalError
 from simhub.observation import OBS_FIELDS, OBS_LAYOUT_VERSION
@@ -65,6 +66,9 @@ class NumpyPolicy:
         self.meta = meta
         self.name = meta.get("name", meta.get("algorithm", "policy"))
         self._per_fish: dict[tuple[int, ...], list[tuple[np.ndarray, np.ndarray]]] = {}
+        smoothing = float(meta.get("obs_smoothing", 1.0))
+        self.obs_filter = ObservationFilter(smoothing) if smoothing < 1.0 else None
+        """The on-board filter the policy was trained with; `act` runs it, `q_values` does not."""
 
     @property
     def algorithm(self) -> str:
@@ -97,8 +101,15 @@ class NumpyPolicy:
         return out
 
     def act(self, obs: np.ndarray, fish_ids: np.ndarray | list[int] | None = None) -> np.ndarray:
-        """Greedy action index of each fish."""
+        """Greedy action index of each fish, after the policy's on-board filter if it has one."""
+        if self.obs_filter is not None:
+            obs = self.obs_filter(obs)
         return np.argmax(self.q_values(obs, fish_ids), axis=-1)
+
+    def reset(self) -> None:
+        """Forget the filter's history (a new episode)."""
+        if self.obs_filter is not None:
+            self.obs_filter.reset()
 
 
 def save_policy(path: str | Path, weights: PolicyWeights, algorithm: str, extra: dict | None = None) -> Path:

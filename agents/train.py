@@ -25,6 +25,7 @@ from tqdm import tqdm
 from agents.algorithms import algorithm_class
 from agents.common import Algorithm, NStepWindow, ReplayBuffer
 from agents.features import N_FEATURES, features
+from agents.obs_filter import ObservationFilter
 from agents.policy_file import save_policy
 from simhub.config import ModelConfig, TaskConfig
 from simhub.core import Pool
@@ -55,6 +56,8 @@ class TrainSettings:
     """Fish model dynamics ('table' or 'cpg')."""
     reward_from: str = "observed"
     """Reward from the fish's observation ('observed', the paper) or from true poses ('true')."""
+    obs_smoothing: float = 1.0
+    """On-board filter (agents.obs_filter): 1.0 = raw observations; below 1, exponential smoothing."""
     checkpoint_every: int = 10
     """Rounds of n_envs episodes between checkpoints."""
 
@@ -66,6 +69,7 @@ class TrainSettings:
             if isinstance(value, bool) or int(value) != value or value < 1:
                 raise ShoalError(f"{name} must be an integer >= 1, got {value!r}")
         TaskConfig(slot_sampling=self.slot_sampling, reward_from=self.reward_from)
+        ObservationFilter(self.obs_smoothing)
         ModelConfig(dynamics=self.dynamics)
 
 
@@ -99,7 +103,7 @@ def _load_checkpoint(path: Path, settings: TrainSettings) -> dict:
     if state.get("version") != CHECKPOINT_VERSION:
         raise ShoalError(f"checkpoint {path} has version {state.get('version')!r}; expected {CHECKPOINT_VERSION}")
     saved = state["settings"]
-    for key in ("algo", "n_fish", "seed", "n_envs", "slot_sampling", "dynamics", "reward_from"):
+    for key in ("algo", "n_fish", "seed", "n_envs", "slot_sampling", "dynamics", "reward_from", "obs_smoothing"):
         if saved[key] != getattr(settings, key):
             raise ShoalError(f"checkpoint {path} is for {key}={saved[key]!r}, not {getattr(settings, key)!r}")
     return state
@@ -211,15 +215,16 @@ def train(
         n_envs = min(settings.n_envs, settings.episodes - episodes_done)
         round_index = episodes_done // settings.n_envs
         pool = Pool(settings.n_fish, n_envs=n_envs, seed=settings.seed * 1_000_003, model=model, task=task)
+        obs_filter = ObservationFilter(settings.obs_smoothing)
         obs = pool.reset(episode=round_index)
-        feats = features(obs)
+        feats = features(obs_filter(obs))
         episode_reward = np.zeros(n_envs)
         losses: dict[str, list[float]] = {}
         for _ in range(steps_per_episode):
             eps = _epsilon(config, env_steps, total_env_steps)
             actions = algo.act(feats, eps)
             result = pool.step(actions)
-            next_feats = features(result.obs)
+            next_feats = features(obs_filter(result.obs))
             transition = window.push(feats, actions, result.reward, next_feats)
             if transition is not None:
                 buffer.add(*transition)
@@ -254,7 +259,12 @@ def train(
         out / "policy.npz",
         algo.export(),
         settings.algo,
-        extra={"name": f"{settings.algo}-seed{settings.seed}", "training": asdict(settings), "episodes": episodes_done},
+        extra={
+            "name": f"{settings.algo}-seed{settings.seed}",
+            "training": asdict(settings),
+            "episodes": episodes_done,
+            "obs_smoothing": settings.obs_smoothing,
+        },
     )
     tail = rewards[-max(1, len(rewards) // 10) :]
     return TrainResult(out, policy_path, episodes_done, wall, float(tail.mean()))

@@ -78,6 +78,8 @@ def run_episodes(
     formation = None if radius_cm is None else Formation.make(n_fish, radius_cm, slots)
     pool = Pool(n_fish, n_envs=episodes, seed=seed, model=model, task=task, formation=formation, slots=slots)
     obs = pool.reset()
+    if hasattr(policy, "reset"):
+        policy.reset()  # a stateful policy (an on-board filter) starts each evaluation afresh
     n_pairs = n_fish * (n_fish - 1) // 2
     poses = np.zeros((steps + 1, episodes, n_fish, 3))
     tracking = np.zeros((steps + 1, episodes, n_fish))
