@@ -215,7 +215,7 @@ def train(
         n_envs = min(settings.n_envs, settings.episodes - episodes_done)
         round_index = episodes_done // settings.n_envs
         pool = Pool(settings.n_fish, n_envs=n_envs, seed=settings.seed * 1_000_003, model=model, task=task)
-        obs_filter = ObservationFilter(settings.obs_smoothing)
+        obs_filter = ObservationFilter(settings.obs_smoothing) if settings.obs_smoothing < 1.0 else np.asarray
         obs = pool.reset(episode=round_index)
         feats = features(obs_filter(obs))
         episode_reward = np.zeros(n_envs)
