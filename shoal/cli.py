@@ -126,14 +126,22 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return cmd_sim(args)
 
 
-def cmd_train(args: argparse.Namespace) -> int:
-    """Train one algorithm in the batched pool and export its numpy policy."""
+def _torch_module(name: str, command: str):
+    """Import a module that needs torch, or say in one line how to get it."""
+    import importlib
+
     try:
-        from agents.train import TrainSettings, train
+        return importlib.import_module(name)
     except ModuleNotFoundError as exc:
         if exc.name == "torch":
-            raise ShoalError("shoal train needs torch: python -m pip install -e '.[train]'") from None
+            raise ShoalError(f"shoal {command} needs torch: python -m pip install -e '.[train]'") from None
         raise
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    """Train one algorithm in the batched pool and export its numpy policy."""
+    training = _torch_module("agents.train", "train")
+    TrainSettings, train = training.TrainSettings, training.train  # noqa: N806
     overrides = {}
     for item in args.set or []:
         key, _, value = item.partition("=")
@@ -186,12 +194,9 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     """Train all five algorithms over seeds and write the Table II analogue."""
-    try:
-        from agents.reproduce import ALGORITHM_ORDER, ReproduceSettings, reproduce
-    except ModuleNotFoundError as exc:
-        if exc.name == "torch":
-            raise ShoalError("shoal reproduce needs torch: python -m pip install -e '.[train]'") from None
-        raise
+    _torch_module("torch", "reproduce")  # the training runs in worker processes: check before starting them
+    repro = _torch_module("agents.reproduce", "reproduce")
+    ALGORITHM_ORDER, ReproduceSettings, reproduce = repro.ALGORITHM_ORDER, repro.ReproduceSettings, repro.reproduce  # noqa: N806
     settings = ReproduceSettings(
         seeds=args.seeds, episodes=args.episodes, eval_episodes=args.eval_episodes, workers=args.workers
     )

@@ -212,19 +212,10 @@ class Pool:
         if self.model.dynamics == "cpg":
             delta_p, dpsi = self._cpg_transient(delta_p, dpsi)
         m = self.model
-        key = noise.step_keys(self.seeds, self.episode, self.step_count)
-        u = noise.uniforms(key, self._motion_lanes)
-        n_magnitude, n_heading = noise.box_muller(u[..., 0], u[..., 1])
-        disturbance_cm = m.motion_noise_mean_cm + m.motion_noise_std_cm * n_magnitude
-        disturbance_dir = TWO_PI * u[..., 2]
+        disturbance_cm, n_heading = self._noise(self._motion_lanes, m.motion_noise_mean_cm, m.motion_noise_std_cm)
         course = self.heading_rad + 0.5 * dpsi
-        self.xy_cm = self.xy_cm + np.stack(
-            [
-                delta_p * np.cos(course) + disturbance_cm * np.cos(disturbance_dir),
-                delta_p * np.sin(course) + disturbance_cm * np.sin(disturbance_dir),
-            ],
-            axis=-1,
-        )
+        self.xy_cm = self.xy_cm + delta_p[..., None] * np.stack([np.cos(course), np.sin(course)], axis=-1)
+        self.xy_cm += disturbance_cm
         self.heading_rad = wrap_angle(self.heading_rad + dpsi + m.motion_heading_noise_std_rad * n_heading)
         self._apply_walls()
         self.step_count += 1
@@ -251,6 +242,15 @@ class Pool:
         self.motion_state = target + (previous - target) * decay
         return mean[..., 0], mean[..., 1]
 
+    def _noise(self, lanes: np.ndarray, mean_cm: float, std_cm: float) -> tuple[np.ndarray, np.ndarray]:
+        """This step's draw on `lanes`: a (B, N, 2) offset of magnitude N(mean, std) cm in a uniform
+        direction, and a (B, N) standard normal for the heading."""
+        u = noise.uniforms(noise.step_keys(self.seeds, self.episode, self.step_count), lanes)
+        n_magnitude, n_heading = noise.box_muller(u[..., 0], u[..., 1])
+        magnitude = mean_cm + std_cm * n_magnitude
+        direction = TWO_PI * u[..., 2]
+        return np.stack([magnitude * np.cos(direction), magnitude * np.sin(direction)], axis=-1), n_heading
+
     def _apply_walls(self) -> None:
         if self.model.walls == "clamp":
             np.clip(self.xy_cm[..., 0], 0.0, self.model.pool_width_cm, out=self.xy_cm[..., 0])
@@ -259,14 +259,8 @@ class Pool:
     # --- observation -----------------------------------------------------------------------
     def _observe(self) -> None:
         m = self.model
-        key = noise.step_keys(self.seeds, self.episode, self.step_count)
-        u = noise.uniforms(key, self._obs_lanes)
-        n_magnitude, n_heading = noise.box_muller(u[..., 0], u[..., 1])
-        error_cm = m.obs_noise_mean_cm + m.obs_noise_std_cm * n_magnitude
-        error_dir = TWO_PI * u[..., 2]
-        self.observed_xy_cm = self.xy_cm + np.stack(
-            [error_cm * np.cos(error_dir), error_cm * np.sin(error_dir)], axis=-1
-        )
+        error_cm, n_heading = self._noise(self._obs_lanes, m.obs_noise_mean_cm, m.obs_noise_std_cm)
+        self.observed_xy_cm = self.xy_cm + error_cm
         self.observed_heading_rad = wrap_angle(self.heading_rad + m.obs_heading_noise_std_rad * n_heading)
         self.obs, self.neighbours = observe(
             self.observed_xy_cm,
