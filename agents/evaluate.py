@@ -59,13 +59,13 @@ def format_rows(rows: list[dict]) -> str:
     """A plain table of evaluation ROWs."""
     lines = [
         "err_t, err_f: the paper's formulas (cm^2); *_rms: their roots (cm); mean +- std over episodes",
-        f"{'policy':<12}{'fish':>5}  {'window':<7}{'err_t':>17}{'err_f':>17}{'err_t_rms':>15}{'err_f_rms':>15}"
+        f"{'policy':<14}{'fish':>5}  {'window':<7}{'err_t':>20}{'err_f':>20}{'err_t_rms':>16}{'err_f_rms':>16}"
         f"{'collisions':>12}",
     ]
     for r in rows:
         cells = [f"{r[k]:.2f} +- {r[k + '_std']:.2f}" for k in ERROR_KEYS]
         lines.append(
-            f"{r['policy']:<12}{r['fish']:>5}  {r['window']:<7}{cells[0]:>17}{cells[1]:>17}{cells[2]:>15}{cells[3]:>15}"
+            f"{r['policy']:<14}{r['fish']:>5}  {r['window']:<7}{cells[0]:>20}{cells[1]:>20}{cells[2]:>16}{cells[3]:>16}"
             f"{r['collisions']:>12d}"
         )
     return "\n".join(lines)
