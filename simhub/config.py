@@ -15,6 +15,7 @@ from simhub.cpg import ZETA_R_PER_S, ZETA_X_PER_S
 from simhub.errors import ShoalError, require_choice, require_non_negative, require_positive
 
 DYNAMICS = ("table", "cpg")
+MOTION_NOISE_DIRECTIONS = ("uniform", "along_heading")
 WALLS = ("clamp", "none")
 NEIGHBOURS = ("nearest", "ring")
 DIRECTIONS = ("ccw", "cw")
@@ -47,6 +48,8 @@ class ModelConfig:
     """e_M: mean magnitude of the per-step position disturbance, in a uniform direction."""
     motion_noise_std_cm: float = 0.1
     """e_M: standard deviation of that magnitude."""
+    motion_noise_direction: str = "uniform"
+    """e_M's direction: 'uniform' in the plane, or 'along_heading' (forward or back, a speed error)."""
     motion_heading_noise_std_rad: float = 0.005
     """e_M's heading part: zero-mean Gaussian per-step heading disturbance."""
     pool_width_cm: float = 300.0
@@ -59,6 +62,7 @@ class ModelConfig:
     def __post_init__(self) -> None:
         require_choice("dynamics", self.dynamics, DYNAMICS)
         require_choice("walls", self.walls, WALLS)
+        require_choice("motion_noise_direction", self.motion_noise_direction, MOTION_NOISE_DIRECTIONS)
         for name in ("step_hz", "zeta_r_per_s", "zeta_x_per_s", "pool_width_cm", "pool_height_cm"):
             require_positive(name, getattr(self, name))
         for name in (

@@ -212,8 +212,11 @@ class Pool:
         if self.model.dynamics == "cpg":
             delta_p, dpsi = self._cpg_transient(delta_p, dpsi)
         m = self.model
-        disturbance_cm, n_heading = self._noise(self._motion_lanes, m.motion_noise_mean_cm, m.motion_noise_std_cm)
         course = self.heading_rad + 0.5 * dpsi
+        along = course if m.motion_noise_direction == "along_heading" else None
+        disturbance_cm, n_heading = self._noise(
+            self._motion_lanes, m.motion_noise_mean_cm, m.motion_noise_std_cm, along
+        )
         self.xy_cm = self.xy_cm + delta_p[..., None] * np.stack([np.cos(course), np.sin(course)], axis=-1)
         self.xy_cm += disturbance_cm
         self.heading_rad = wrap_angle(self.heading_rad + dpsi + m.motion_heading_noise_std_rad * n_heading)
@@ -242,13 +245,18 @@ class Pool:
         self.motion_state = target + (previous - target) * decay
         return mean[..., 0], mean[..., 1]
 
-    def _noise(self, lanes: np.ndarray, mean_cm: float, std_cm: float) -> tuple[np.ndarray, np.ndarray]:
+    def _noise(
+        self, lanes: np.ndarray, mean_cm: float, std_cm: float, along_rad: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """This step's draw on `lanes`: a (B, N, 2) offset of magnitude N(mean, std) cm in a uniform
-        direction, and a (B, N) standard normal for the heading."""
+        direction (or forward or back along `along_rad`), and a (B, N) standard normal for the heading."""
         u = noise.uniforms(noise.step_keys(self.seeds, self.episode, self.step_count), lanes)
         n_magnitude, n_heading = noise.box_muller(u[..., 0], u[..., 1])
         magnitude = mean_cm + std_cm * n_magnitude
-        direction = TWO_PI * u[..., 2]
+        if along_rad is None:
+            direction = TWO_PI * u[..., 2]
+        else:
+            direction = along_rad + np.where(u[..., 2] < 0.5, 0.0, np.pi)
         return np.stack([magnitude * np.cos(direction), magnitude * np.sin(direction)], axis=-1), n_heading
 
     def _apply_walls(self) -> None:

@@ -184,3 +184,17 @@ def test_bad_model_and_task_parameters_are_refused():
 def test_step_before_reset_is_refused():
     with pytest.raises(ShoalError, match="step\\(\\) before reset\\(\\)"):
         Pool(3).step(np.zeros((1, 3), dtype=int))
+
+
+def test_motion_error_along_the_heading_is_a_speed_error():
+    model = replace(ModelConfig(walls="none", motion_noise_direction="along_heading"), motion_heading_noise_std_rad=0.0)
+    pool = Pool(3, n_envs=500, seed=4, model=model, formation=Formation.make(3, 80.0))
+    pool.reset()
+    before, heading = pool.xy_cm.copy(), pool.heading_rad.copy()
+    straight = action_index("middle", "straight")
+    pool.step(np.full((500, 3), straight))
+    error = pool.xy_cm - before - DELTA_P_CM[straight] * np.stack([np.cos(heading), np.sin(heading)], axis=-1)
+    sideways = -error[..., 0] * np.sin(heading) + error[..., 1] * np.cos(heading)
+    forward = error[..., 0] * np.cos(heading) + error[..., 1] * np.sin(heading)
+    assert np.abs(sideways).max() < 1e-9
+    assert np.abs(forward).mean() == pytest.approx(0.5, abs=0.01) and abs(forward.mean()) < 0.05
