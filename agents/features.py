@@ -19,22 +19,27 @@ N_FEATURES = 13
 _CLIP = 10.0
 
 
+_LINEAR = np.array([0, 1, 2, 5, 6, 9, 10])
+_LINEAR_DIVISOR = np.array([1.0, 1.0, 10.0, 1.0, 1.0, 100.0, 100.0])
+_ORDER = np.array([0, 1, 2, 5, 6, 11, 12, 7, 8, 9, 10, 3, 4])  # where each assembled column goes
+
+
 def features(obs: np.ndarray) -> np.ndarray:
     """(..., 11) observations to (..., 13) float32 network inputs."""
     obs = np.asarray(obs, dtype=np.float64)
+    phi = obs[..., 7:9]
+    assembled = np.concatenate(
+        [
+            obs[..., _LINEAR] / _LINEAR_DIVISOR,  # alpha_i, beta_i, d_i, alpha_ij, alpha_ik, d_hat_ij, d_hat_ik
+            np.cos(phi[..., :1]),
+            np.sin(phi[..., :1]),
+            np.cos(phi[..., 1:]),
+            np.sin(phi[..., 1:]),
+            (obs[..., 3:5] - obs[..., 9:11]) / 10.0,
+        ],
+        axis=-1,
+    )
     out = np.empty(obs.shape[:-1] + (N_FEATURES,), dtype=np.float32)
-    out[..., 0] = obs[..., 0]
-    out[..., 1] = obs[..., 1]
-    out[..., 2] = obs[..., 2] / 10.0
-    out[..., 3] = (obs[..., 3] - obs[..., 9]) / 10.0
-    out[..., 4] = (obs[..., 4] - obs[..., 10]) / 10.0
-    out[..., 5] = obs[..., 5]
-    out[..., 6] = obs[..., 6]
-    out[..., 7] = np.cos(obs[..., 7])
-    out[..., 8] = np.sin(obs[..., 7])
-    out[..., 9] = np.cos(obs[..., 8])
-    out[..., 10] = np.sin(obs[..., 8])
-    out[..., 11] = obs[..., 9] / 100.0
-    out[..., 12] = obs[..., 10] / 100.0
+    out[..., _ORDER] = assembled
     np.clip(out, -_CLIP, _CLIP, out=out)
     return out

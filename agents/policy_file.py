@@ -87,6 +87,9 @@ class NumpyPolicy:
 
         Fish k of the N is fish `fish_ids[k]` (default k): a fish process passes its own id.
         """
+        return self._scores(obs, fish_ids, with_value=True)
+
+    def _scores(self, obs: np.ndarray, fish_ids, with_value: bool) -> np.ndarray:
         obs = np.asarray(obs)
         if obs.ndim < 2 or obs.shape[-1] != len(OBS_FIELDS):
             raise ShoalError(f"observations must be (..., N, {len(OBS_FIELDS)}), got shape {obs.shape}")
@@ -95,16 +98,19 @@ class NumpyPolicy:
             raise ShoalError(f"fish_ids must name each of the {obs.shape[-2]} fish, got {len(ids)}")
         x = features(obs).astype(np.float64)
         out = _dense_stack(x, self._streams_for(ids), per_fish=True)
-        if self.weights.head == "dueling":
+        if with_value and self.weights.head == "dueling":
             value = _dense_stack(x, self.weights.value, per_fish=False)
             out = value + out - out.mean(axis=-1, keepdims=True)
         return out
 
     def act(self, obs: np.ndarray, fish_ids: np.ndarray | list[int] | None = None) -> np.ndarray:
-        """Greedy action index of each fish, after the policy's on-board filter if it has one."""
+        """Greedy action index of each fish, after the policy's on-board filter if it has one.
+
+        For a dueling policy the greedy action is argmax A_i: V and mean(A_i) shift every action alike.
+        """
         if self.obs_filter is not None:
             obs = self.obs_filter(obs)
-        return np.argmax(self.q_values(obs, fish_ids), axis=-1)
+        return np.argmax(self._scores(obs, fish_ids, with_value=False), axis=-1)
 
     def reset(self) -> None:
         """Forget the filter's history (a new episode)."""
