@@ -270,9 +270,13 @@ class Pool:
         error_cm, n_heading = self._noise(self._obs_lanes, m.obs_noise_mean_cm, m.obs_noise_std_cm)
         self.observed_xy_cm = self.xy_cm + error_cm
         self.observed_heading_rad = wrap_angle(self.heading_rad + m.obs_heading_noise_std_rad * n_heading)
-        self.obs, self.neighbours = observe(
-            self.observed_xy_cm,
-            self.observed_heading_rad,
+        self.obs, self.neighbours = self._observe_poses(self.observed_xy_cm, self.observed_heading_rad)
+
+    def _observe_poses(self, xy_cm: np.ndarray, heading_rad: np.ndarray):
+        """The observation of the formation in force from the given poses."""
+        return observe(
+            xy_cm,
+            heading_rad,
             self.centre_cm,
             self.radius_cm,
             self.expected_cm,
@@ -283,16 +287,7 @@ class Pool:
 
     def true_observation(self) -> np.ndarray:
         """The observation the fish would have from their true poses, (B, N, 11)."""
-        return observe(
-            self.xy_cm,
-            self.heading_rad,
-            self.centre_cm,
-            self.radius_cm,
-            self.expected_cm,
-            self.task.perceptual_radius_cm,
-            self.task.direction_sign,
-            self._ring,
-        ).values
+        return self._observe_poses(self.xy_cm, self.heading_rad).values
 
     def errors(self) -> StepErrors:
         """Squared tracking and formation errors of the current true poses (metrics, not reward)."""
