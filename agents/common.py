@@ -199,7 +199,6 @@ class Algorithm(ABC):
         self.n_features = n_features
         self.n_actions = N_ACTIONS
         self.config = config
-        self.generator = torch.Generator().manual_seed(seed)
         self.rng = np.random.default_rng(seed + 1)
 
     @abstractmethod
