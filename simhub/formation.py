@@ -112,10 +112,6 @@ class Formation:
         a = np.asarray(self.slot_angles_rad) + rotation_rad
         return np.asarray(self.centre_cm) + self.radius_cm * np.stack([np.cos(a), np.sin(a)], axis=-1)
 
-    def with_radius(self, radius_cm: float) -> Formation:
-        """The same slot pattern on a circle of another radius."""
-        return Formation(radius_cm, self.slot_angles_rad, self.centre_cm, self.name)
-
 
 def validate_n_fish(n_fish: int) -> int:
     """Return `n_fish` if it is an integer >= 2 (the task needs N >= 2)."""

@@ -13,6 +13,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from simhub.geometry import signed_distance_to_circle
 from simhub.observation import nearest_neighbours, pairwise_distances
 
 WINDOWS = ("full", "steady")
@@ -38,8 +39,7 @@ def step_errors(
 
     The neighbours N_i are the two nearest fish by true distance unless given (ring order).
     """
-    rel = xy_cm - centre_cm[:, None, :]
-    tracking = (np.hypot(rel[..., 0], rel[..., 1]) - radius_cm[:, None]) ** 2
+    tracking = signed_distance_to_circle(xy_cm, centre_cm[:, None, :], radius_cm[:, None]) ** 2
     distances = pairwise_distances(xy_cm)
     nb = nearest_neighbours(distances) if neighbours is None else neighbours
     gap = np.take_along_axis(distances, nb, axis=-1) - np.take_along_axis(expected_cm, nb, axis=-1)

@@ -18,7 +18,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from simhub.geometry import wrap_angle
+from simhub.geometry import bearing, wrap_angle
 
 OBS_LAYOUT_VERSION = 1
 """Bumped whenever the meaning or order of the observation values changes."""
@@ -109,9 +109,8 @@ def observe(
     in_reach = np.abs(cos_delta) <= 1.0
     delta = np.where(in_reach, np.arccos(np.clip(cos_delta, -1.0, 1.0)), 0.0)
     q_angle = gamma + direction * delta
-    q_x = centre_cm[:, 0, None] + radius * np.cos(q_angle)
-    q_y = centre_cm[:, 1, None] + radius * np.sin(q_angle)
-    beta_i = wrap_angle(np.arctan2(q_y - xy_cm[..., 1], q_x - xy_cm[..., 0]) - heading_rad)
+    q_xy = centre_cm[:, None, :] + radius[..., None] * np.stack([np.cos(q_angle), np.sin(q_angle)], axis=-1)
+    beta_i = bearing(xy_cm, q_xy, heading_rad)
 
     distances = pairwise_distances(xy_cm)
     nb = nearest_neighbours(distances) if neighbours is None else neighbours
@@ -124,9 +123,7 @@ def observe(
     values[..., 2] = d_i
     values[..., 3:5] = np.take_along_axis(distances, nb, axis=-1)
     values[..., 5:7] = wrap_angle(heading_rad[b, nb] - own_heading)
-    values[..., 7:9] = wrap_angle(
-        np.arctan2(nb_xy[..., 1] - xy_cm[..., None, 1], nb_xy[..., 0] - xy_cm[..., None, 0]) - own_heading
-    )
+    values[..., 7:9] = bearing(xy_cm[..., None, :], nb_xy, own_heading)
     values[..., 9:11] = np.take_along_axis(expected_cm, nb, axis=-1)
     return Observation(values, nb)
 
