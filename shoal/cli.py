@@ -116,14 +116,177 @@ def cmd_sim(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_demo(args: argparse.Namespace) -> int:
-    """The main job; until the Zenoh runtime exists it is `shoal sim` with the demo's defaults."""
-    print(
-        "shoal demo: the Zenoh runtime (hub, one agent process per fish) is not built yet, so this runs\n"
-        f"  shoal sim --fish {args.fish} --policy {args.policy} --steps {args.steps} --seed {args.seed} "
-        f"--radius {args.radius} --plot {args.plot}"
+def _log_setup(verbose: bool = False) -> None:
+    import logging
+
+    logging.basicConfig(
+        level=logging.DEBUG if verbose else logging.INFO,
+        format="%(levelname)s %(name)s: %(message)s",
+        stream=sys.stdout,
     )
-    return cmd_sim(args)
+
+
+def _stop_event():
+    """An Event set by SIGINT/SIGTERM, and the parent-death request of a launched child."""
+    import threading
+
+    from shoal.launch import die_with_parent
+    from simhub.hub import install_stop_signals
+
+    stop = threading.Event()
+    install_stop_signals(stop)
+    die_with_parent()
+    return stop
+
+
+def cmd_router(args: argparse.Namespace) -> int:
+    """Run the embedded Zenoh router."""
+    from simhub.router import run_router
+
+    _log_setup()
+    run_router(args.listen, args.config, args.multicast, _stop_event())
+    return 0
+
+
+def cmd_hub(args: argparse.Namespace) -> int:
+    """Run the simulated pool over Zenoh."""
+    from simhub import ModelConfig
+    from simhub.hub import HubSettings, run_hub
+    from simhub.transport import client_session
+
+    _log_setup()
+    stop = _stop_event()
+    settings = HubSettings(
+        mode=args.mode,
+        hz=args.hz,
+        seed=args.seed,
+        steps=args.steps,
+        duration_s=args.duration,
+        min_fish=args.min_fish,
+        start_timeout_s=args.start_timeout,
+        deadline_s=args.deadline,
+        stale_steps=args.stale_steps,
+        radius_cm=args.radius,
+        slots=args.slots,
+        model=ModelConfig(dynamics=args.dynamics),
+        namespace=args.namespace,
+    )
+    with client_session(args.connect, "shoal hub") as session:
+        print("hub ready", flush=True)
+        summary, episode = run_hub(session, settings, stop, version=__version__)
+    if args.plot and episode is not None:
+        from simhub.plot import plot_episode
+
+        plot_episode(episode, args.plot, model=settings.model, title=f"hub, {settings.mode}, seed {settings.seed}")
+        summary["plot"] = args.plot
+    text = json.dumps(summary)
+    if args.summary:
+        Path(args.summary).write_text(text + "\n")
+    print(text if args.json else f"hub summary: {text}", flush=True)
+    return 0
+
+
+def cmd_agent(args: argparse.Namespace) -> int:
+    """One fish's controller process."""
+    from agents.controller import run_agent
+    from agents.registry import load_policy
+    from simhub.transport import client_session
+
+    _log_setup()
+    stop = _stop_event()
+    policy = load_policy(args.policy)
+    with client_session(args.connect, f"shoal agent {args.id}") as session:
+        counts = run_agent(session, args.id, policy, args.namespace, args.watchdog, stop)
+    print(f"agent {args.id} stopped: {json.dumps(counts)}", flush=True)
+    return 0
+
+
+def cmd_launch(args: argparse.Namespace) -> int:
+    """Router, hub and one agent process per fish; a summary at the end."""
+    from shoal.launch import LaunchSettings, launch
+
+    settings = LaunchSettings(
+        fish=args.fish,
+        policy=args.policy,
+        mode=args.mode,
+        steps=args.steps,
+        duration_s=args.duration,
+        seed=args.seed,
+        listen=args.listen,
+        record=args.record,
+        radius_cm=args.radius,
+        slots=args.slots,
+        hz=args.hz,
+        deadline_s=args.deadline,
+        watchdog_s=args.watchdog,
+        plot=args.plot,
+    )
+    summary = launch(settings)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        _print_launch_summary(summary)
+    return 130 if summary["interrupted"] else 0
+
+
+def _print_launch_summary(summary: dict) -> None:
+    print(f"{summary['steps']} steps, {summary['mode']}, seed {summary['seed']}, fish {summary['fish']}")
+    if summary["results"]:
+        _print_rows(summary["results"], summary["radius_cm"])
+    step = summary["step_ms"]
+    if step["median"] is not None:
+        print(
+            f"step time: median {step['median']:.2f} ms, p99 {step['p99']:.2f} ms; late steps {summary['late_steps']}"
+        )
+    if summary["rejected"]:
+        print(f"messages refused by the hub: {summary['rejected']}")
+    print(f"{'agent':>5} {'pid':>8} {'peak RSS MB':>12}")
+    for a in summary["agents"]:
+        rss = "?" if a["rss_mb"] is None else f"{a['rss_mb']:.1f}"
+        print(f"{a['id']:>5} {a['pid']:>8} {rss:>12}")
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    """The main job: `shoal launch` with 4 fish, the shipped policy and a plot."""
+    print(
+        f"shoal demo: router, hub and {args.fish} agent processes (policy {args.policy!r}) over Zenoh on loopback, "
+        f"{args.steps} lockstep steps; same as\n"
+        f"  shoal launch --fish {args.fish} --policy {args.policy} --steps {args.steps} --seed {args.seed} "
+        f"--radius {args.radius} --plot {args.plot}",
+        flush=True,
+    )
+    args.mode, args.duration, args.listen, args.record, args.slots = "lockstep", None, None, None, "equal"
+    args.hz, args.deadline, args.watchdog, args.json = 25.0, 1.0, 1.0, False
+    cmd_launch(args)
+    print(f"plot written to {Path(args.plot).resolve()}")
+    return 0
+
+
+def cmd_formation(args: argparse.Namespace) -> int:
+    """Publish a new formation and wait until the hub's state shows it."""
+    from simhub.hub import publish_formation
+    from simhub.transport import client_session
+
+    with client_session(args.connect, "shoal formation") as session:
+        step = publish_formation(session, args.radius, args.slots, tuple(args.centre), args.namespace, args.wait)
+    print(f"formation in force from step {step}" if step is not None else "formation published (no hub seen)")
+    return 0
+
+
+def cmd_schema(args: argparse.Namespace) -> int:
+    """Print or write the JSON Schema of every message type."""
+    from simhub.protocol import all_schemas
+
+    schemas = all_schemas()
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        for name, schema in schemas.items():
+            (out / f"{name}.schema.json").write_text(json.dumps(schema, indent=2) + "\n")
+        print(f"{len(schemas)} schemas written to {out}")
+    else:
+        print(json.dumps(schemas, indent=2))
+    return 0
 
 
 def _torch_module(name: str, command: str):
@@ -206,6 +369,77 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_runtime_parsers(sub) -> None:
+    from simhub.protocol import DEFAULT_NAMESPACE
+    from simhub.transport import DEFAULT_ENDPOINT
+
+    def connect_options(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--connect", default=DEFAULT_ENDPOINT, help=f"router endpoint (default {DEFAULT_ENDPOINT})")
+        p.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="key prefix of the swarm (default shoal)")
+
+    router = sub.add_parser("router", help="the embedded Zenoh router every process connects to")
+    router.add_argument("--listen", action="append", help=f"endpoint, repeatable (default {DEFAULT_ENDPOINT})")
+    router.add_argument("--config", help="a Zenoh json5 config file")
+    router.add_argument("--multicast", action="store_true", help="turn multicast scouting on (off by default)")
+    router.set_defaults(func=cmd_router)
+
+    hub = sub.add_parser("hub", help="the simulated pool over Zenoh, lockstep or realtime")
+    hub.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep", help="default lockstep")
+    hub.add_argument("--hz", type=float, default=25.0, help="realtime step rate (default 25)")
+    hub.add_argument("--seed", type=int, default=0, help="seed of start poses and noise (default 0)")
+    hub.add_argument("--steps", type=int, help="stop after this many steps")
+    hub.add_argument("--duration", type=float, help="stop after this many seconds of running")
+    hub.add_argument("--min-fish", type=int, default=2, help="fish to wait for before the first step (default 2)")
+    hub.add_argument("--start-timeout", type=float, help="give up if they are not there after this many seconds")
+    hub.add_argument("--deadline", type=float, default=1.0, help="lockstep: seconds to wait for a step's actions")
+    hub.add_argument("--stale-steps", type=int, default=5, help="realtime: oldest usable action, in steps")
+    hub.add_argument("--radius", type=float, default=80.0, help="R_C in cm (default 80)")
+    hub.add_argument("--slots", type=_slots, default="equal", help="starting formation, as for `shoal sim`")
+    hub.add_argument("--dynamics", choices=("table", "cpg"), default="table", help="fish model dynamics")
+    hub.add_argument("--summary", help="write the run summary (JSON) to this file")
+    hub.add_argument("--plot", help="PNG of the run since the last membership or formation change")
+    hub.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    connect_options(hub)
+    hub.set_defaults(func=cmd_hub)
+
+    agent = sub.add_parser("agent", help="one fish's controller process (numpy + zenoh, no torch)")
+    agent.add_argument("--id", type=int, required=True, help="fish id, unique in the swarm")
+    agent.add_argument("--policy", default="default", help="default (shipped C2VDN), classical or a policy file")
+    agent.add_argument("--watchdog", type=float, default=1.0, help="seconds without observation before safe stop")
+    connect_options(agent)
+    agent.set_defaults(func=cmd_agent)
+
+    launch = sub.add_parser("launch", help="router, hub and N agent processes; a summary at the end")
+    launch.add_argument("--fish", type=int, default=3, help="agent processes (default 3)")
+    launch.add_argument("--policy", default="default", help="default (shipped C2VDN), classical or a policy file")
+    launch.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep", help="default lockstep")
+    launch.add_argument("--steps", type=int, help="steps to run")
+    launch.add_argument("--duration", type=float, help="seconds to run")
+    launch.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    launch.add_argument("--listen", help="router endpoint (default: a free loopback port)")
+    launch.add_argument("--record", help="record every message to this MCAP file")
+    launch.add_argument("--radius", type=float, default=80.0, help="R_C in cm (default 80)")
+    launch.add_argument("--slots", default="equal", help="starting formation preset (default equal)")
+    launch.add_argument("--hz", type=float, default=25.0, help="realtime step rate (default 25)")
+    launch.add_argument("--deadline", type=float, default=1.0, help="lockstep action deadline in s (default 1)")
+    launch.add_argument("--watchdog", type=float, default=1.0, help="agent watchdog in s (default 1)")
+    launch.add_argument("--plot", help="PNG of the run")
+    launch.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    launch.set_defaults(func=cmd_launch)
+
+    formation = sub.add_parser("formation", help="change the formation of a running swarm")
+    formation.add_argument("--radius", type=float, required=True, help="R_C in cm")
+    formation.add_argument("--slots", type=_slots, default="equal", help="preset or slot angles in degrees")
+    formation.add_argument("--centre", type=float, nargs=2, default=(150.0, 100.0), metavar=("X", "Y"), help="cm")
+    formation.add_argument("--wait", type=float, default=3.0, help="seconds to wait for the hub to apply it")
+    connect_options(formation)
+    formation.set_defaults(func=cmd_formation)
+
+    schema = sub.add_parser("schema", help="the JSON Schema of every message type")
+    schema.add_argument("--out", help="write one FILE.schema.json per type into this folder")
+    schema.set_defaults(func=cmd_schema)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The `shoal` parser with one subparser per subcommand."""
     parser = _Parser(prog="shoal", description="Circle formation of fish-like robots: simulate, control, record.")
@@ -214,9 +448,15 @@ def build_parser() -> argparse.ArgumentParser:
     sim = sub.add_parser("sim", help="run one episode in the simulated pool and report err_t / err_f")
     _add_sim_arguments(sim, fish=3, steps=300, radius=None)
     sim.set_defaults(func=cmd_sim)
-    demo = sub.add_parser("demo", help="the main job: 4 fish on R_C = 80 cm for 1500 steps, with a plot")
-    _add_sim_arguments(demo, fish=4, steps=1500, radius=80.0)
-    demo.set_defaults(func=cmd_demo, plot=DEMO_PLOT)
+    demo = sub.add_parser("demo", help="the main job: launch 4 agent processes on R_C = 80 cm for 1500 steps")
+    demo.add_argument("--fish", type=int, default=4, help="number of fish (default 4)")
+    demo.add_argument("--policy", default="default", help="default (shipped C2VDN), classical or a policy file")
+    demo.add_argument("--steps", type=int, default=1500, help="lockstep steps of 1/25 s (default 1500)")
+    demo.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    demo.add_argument("--radius", type=float, default=80.0, help="R_C in cm (default 80)")
+    demo.add_argument("--plot", default=DEMO_PLOT, help=f"PNG of the run (default {DEMO_PLOT})")
+    demo.set_defaults(func=cmd_demo)
+    _add_runtime_parsers(sub)
 
     algos = ("c2vdn", "vdn", "dqn", "ddpg", "maddpg")
     train = sub.add_parser("train", help="train C2VDN or a baseline in the batched pool; export a numpy policy")

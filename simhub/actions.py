@@ -117,8 +117,12 @@ def action(index: int) -> Action:
     )
 
 
-def validate_actions(actions: np.ndarray) -> np.ndarray:
-    """Return `actions` as an int64 array if every entry is an action index 0..14."""
+STOP = -1
+"""The safe action: CPG amplitude 0 on every joint, so the fish stops swimming (not one of Table I's 15)."""
+
+
+def validate_actions(actions: np.ndarray, allow_stop: bool = False) -> np.ndarray:
+    """Return `actions` as an int64 array if every entry is an action index 0..14 (or STOP if allowed)."""
     a = np.asarray(actions)
     if a.dtype.kind == "f":
         if not np.all(np.isfinite(a)) or np.any(a != np.round(a)):
@@ -127,7 +131,7 @@ def validate_actions(actions: np.ndarray) -> np.ndarray:
     elif a.dtype.kind not in "iu":
         raise ShoalError(f"action index must be an integer 0..{N_ACTIONS - 1}, got dtype {a.dtype}")
     a = a.astype(np.int64)
-    out_of_range = (a < 0) | (a >= N_ACTIONS)
+    out_of_range = ((a < 0) & ~((a == STOP) & allow_stop)) | (a >= N_ACTIONS)
     if out_of_range.any():
         bad = int(a[out_of_range].reshape(-1)[0])
         raise ShoalError(f"action index must be an integer 0..{N_ACTIONS - 1}, got {bad}")

@@ -16,7 +16,7 @@ from typing import NamedTuple
 import numpy as np
 
 from simhub import noise
-from simhub.actions import DELTA_ALPHA_TABLE_RAD, DELTA_P_CM, heading_change_rad, validate_actions
+from simhub.actions import DELTA_ALPHA_TABLE_RAD, DELTA_P_CM, STOP, heading_change_rad, validate_actions
 from simhub.config import ModelConfig, TaskConfig
 from simhub.errors import ShoalError, require_finite
 from simhub.formation import POOL_CENTRE_CM, Formation, preset_slots, ring_neighbours, validate_n_fish
@@ -201,14 +201,19 @@ class Pool:
 
     # --- one step --------------------------------------------------------------------------
     def step(self, actions: np.ndarray) -> StepResult:
-        """Apply one action index per fish, (B, N), advance 1/25 s, and observe."""
+        """Apply one action index per fish, (B, N), advance 1/25 s, and observe.
+
+        STOP (-1) is the safe action: the fish's commanded motion is zero and, not swimming, it
+        gets no motion error; with 'cpg' dynamics it glides to rest through the transient.
+        """
         if not self._episodes_started:
             raise ShoalError("step() before reset(): call reset() or set_poses() first")
-        a = validate_actions(actions)
+        a = validate_actions(actions, allow_stop=True)
         if a.shape != (self.n_envs, self.n_fish):
             raise ShoalError(f"actions must have shape {(self.n_envs, self.n_fish)}, got {a.shape}")
-        delta_p = DELTA_P_CM[a]
-        dpsi = self._dpsi_table[a]
+        stopped = a == STOP
+        delta_p = np.where(stopped, 0.0, DELTA_P_CM[a])
+        dpsi = np.where(stopped, 0.0, self._dpsi_table[a])
         if self.model.dynamics == "cpg":
             delta_p, dpsi = self._cpg_transient(delta_p, dpsi)
         m = self.model
@@ -218,6 +223,9 @@ class Pool:
             self._motion_lanes, m.motion_noise_mean_cm, m.motion_noise_std_cm, along
         )
         self.xy_cm = self.xy_cm + delta_p[..., None] * np.stack([np.cos(course), np.sin(course)], axis=-1)
+        if stopped.any():
+            disturbance_cm[stopped] = 0.0
+            n_heading[stopped] = 0.0
         self.xy_cm += disturbance_cm
         self.heading_rad = wrap_angle(self.heading_rad + dpsi + m.motion_heading_noise_std_rad * n_heading)
         self._apply_walls()

@@ -1,0 +1,138 @@
+"""The per-fish controller process: its own observations in, its own CPG actions out, a watchdog between.
+
+`FishController` is the controller without the network (observation message in, action
+message out), so it can be driven from a recording. `run_agent` puts it on a Zenoh
+session: it subscribes only to `fish/{id}/obs`, publishes only `fish/{id}/action`, and holds
+the liveliness token `fish/{id}/alive`. Imports numpy and zenoh, never torch.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+
+import numpy as np
+
+from simhub.errors import ShoalError
+from simhub.observation import OBS_LAYOUT_VERSION
+from simhub.protocol import SAFE_STOP, FishAction, FishObservation, Keys, MessageError, cpg_parameters
+from simhub.transport import RejectLog
+
+log = logging.getLogger("shoal.agent")
+
+WATCHDOG_S = 1.0
+"""Default time without an observation after which the controller sends the safe stop."""
+ID_CHECK_S = 0.3
+"""How long the controller asks the network whether its fish id is already taken."""
+
+
+class FishController:
+    """One fish's policy behind the wire contract: checks each observation, answers it with an action."""
+
+    def __init__(self, fish_id: int, policy) -> None:
+        if isinstance(fish_id, bool) or int(fish_id) != fish_id or fish_id < 0:
+            raise ShoalError(f"fish id must be an integer >= 0, got {fish_id!r}")
+        self.fish_id = int(fish_id)
+        self.policy = policy
+        self.last_step = -1
+        self._takes_ids = type(policy).__name__ == "NumpyPolicy"
+
+    def on_observation(self, msg: FishObservation) -> FishAction:
+        """The action answering `msg`; MessageError if it is another fish's, stale, or of another layout."""
+        if msg.fish != self.fish_id:
+            raise MessageError("other-fish", f"observation for fish {msg.fish} reached fish {self.fish_id}")
+        if msg.layout != OBS_LAYOUT_VERSION:
+            raise MessageError("layout", f"observation layout {msg.layout}, this controller reads {OBS_LAYOUT_VERSION}")
+        if msg.step <= self.last_step:
+            if msg.step != 0:
+                raise MessageError("stale", f"step {msg.step} after step {self.last_step}")
+            if hasattr(self.policy, "reset"):
+                self.policy.reset()  # step 0 again: a new run started, a stateful policy starts afresh
+        self.last_step = msg.step
+        obs = np.asarray(msg.values, dtype=np.float64)[None, :]
+        if self._takes_ids:
+            action = int(self.policy.act(obs, fish_ids=[self.fish_id])[0])
+        else:
+            action = int(self.policy.act(obs)[0])
+        return FishAction(self.fish_id, msg.step, time.time(), action, cpg_parameters(action), "policy")
+
+    def safe_action(self) -> FishAction:
+        """The watchdog's safe stop (CPG amplitude 0), answering the last step seen."""
+        return FishAction(self.fish_id, self.last_step, time.time(), SAFE_STOP, cpg_parameters(SAFE_STOP), "watchdog")
+
+
+def fish_id_in_use(session, keys: Keys, fish_id: int, timeout_s: float = ID_CHECK_S) -> bool:
+    """Whether some live process already holds fish `fish_id`'s liveliness token."""
+    replies = session.liveliness().get(keys.alive(fish_id), timeout=timeout_s)
+    return any(r.ok is not None for r in replies)
+
+
+def run_agent(
+    session,
+    fish_id: int,
+    policy,
+    namespace: str = "shoal",
+    watchdog_s: float = WATCHDOG_S,
+    stop: threading.Event | None = None,
+    max_actions: int | None = None,
+) -> dict:
+    """Control fish `fish_id` over `session` until `stop` is set; returns counts of what happened."""
+    if not watchdog_s > 0:
+        raise ShoalError(f"watchdog must be > 0 s, got {watchdog_s!r}")
+    stop = stop or threading.Event()
+    keys = Keys(namespace)
+    controller = FishController(fish_id, policy)
+    rejects = RejectLog(log)
+    if fish_id_in_use(session, keys, controller.fish_id):
+        raise ShoalError(f"fish id {fish_id} is already in use in namespace {namespace!r}: choose another --id")
+    inbox: queue.SimpleQueue = queue.SimpleQueue()
+    obs_key = keys.obs(fish_id)
+    publisher = session.declare_publisher(keys.action(fish_id), express=True)
+    subscriber = session.declare_subscriber(obs_key, lambda sample: inbox.put(sample.payload.to_bytes()))
+    token = session.liveliness().declare_token(keys.alive(fish_id))
+    log.info("fish %d ready: %s -> %s, watchdog %.2f s", fish_id, obs_key, keys.action(fish_id), watchdog_s)
+    print(f"agent {fish_id} ready", flush=True)
+    counts = {"actions": 0, "safe_actions": 0}
+    last_obs = time.monotonic()
+    starving = False
+    try:
+        while not stop.is_set():
+            timeout = max(0.0, last_obs + watchdog_s - time.monotonic())
+            try:
+                payload = inbox.get(timeout=min(timeout, 0.2))
+            except queue.Empty:
+                if time.monotonic() - last_obs >= watchdog_s:
+                    if not starving:
+                        log.warning("fish %d: no observation for %.2f s; sending the safe stop", fish_id, watchdog_s)
+                        starving = True
+                    publisher.put(controller.safe_action().encode())
+                    counts["safe_actions"] += 1
+                    last_obs = time.monotonic()  # the next safe stop one watchdog period later
+                continue
+            while True:  # answer only the newest observation if several are waiting
+                try:
+                    payload = inbox.get_nowait()
+                except queue.Empty:
+                    break
+                counts["superseded"] = counts.get("superseded", 0) + 1
+            try:
+                action = controller.on_observation(FishObservation.decode(payload))
+            except MessageError as e:
+                rejects.reject(obs_key, e.reason, str(e))
+                continue
+            publisher.put(action.encode())
+            counts["actions"] += 1
+            last_obs = time.monotonic()
+            if starving:
+                log.info("fish %d: observations are back at step %d", fish_id, controller.last_step)
+                starving = False
+            if max_actions is not None and counts["actions"] >= max_actions:
+                break
+    finally:
+        token.undeclare()
+        subscriber.undeclare()
+        publisher.undeclare()
+    counts["rejected"] = rejects.counts()
+    return counts

@@ -1,0 +1,240 @@
+"""`shoal launch`: the router, the hub and one agent process per fish as separate OS processes, then a summary.
+
+Children run `python -m shoal ...` in their own session (a terminal's Ctrl-C reaches only
+the launcher, which stops them in order: agents, hub, router) and die with the launcher if it
+is killed (Linux parent-death signal, set by each child). Their output is prefixed with
+their name. Peak RSS is each child's VmHWM, read from /proc before it is stopped.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from simhub.errors import ShoalError
+from simhub.protocol import MODES
+
+PARENT_ENV = "SHOAL_PARENT_PID"
+"""Set for every child: the child asks the kernel for SIGTERM when this process dies."""
+STOP_GRACE_S = 5.0
+"""How long a child gets to exit after SIGTERM before it is killed."""
+
+
+@dataclass(frozen=True)
+class LaunchSettings:
+    """What `shoal launch` starts; every field is one of its options."""
+
+    fish: int = 3
+    policy: str = "default"
+    mode: str = "lockstep"
+    steps: int | None = None
+    duration_s: float | None = None
+    seed: int = 0
+    listen: str | None = None
+    """Router endpoint; None picks a free loopback port."""
+    record: str | None = None
+    radius_cm: float = 80.0
+    slots: str = "equal"
+    hz: float = 25.0
+    deadline_s: float = 1.0
+    watchdog_s: float = 1.0
+    namespace: str = "shoal"
+    start_timeout_s: float = 60.0
+    plot: str | None = None
+    hub_args: list[str] = field(default_factory=list)
+    """Extra `shoal hub` options (e.g. --dynamics cpg)."""
+
+    def __post_init__(self) -> None:
+        if isinstance(self.fish, bool) or int(self.fish) != self.fish or self.fish < 2:
+            raise ShoalError(f"--fish must be an integer >= 2 (the task needs two fish), got {self.fish!r}")
+        if self.mode not in MODES:
+            raise ShoalError(f"--mode must be one of {', '.join(MODES)}, got {self.mode!r}")
+        if self.steps is None and self.duration_s is None:
+            raise ShoalError("give --steps T or --duration S: a launch must end")
+        if self.record is not None:
+            raise ShoalError("--record needs the MCAP recorder, which is not built yet (issue: record/replay)")
+
+
+def free_endpoint() -> str:
+    """A tcp loopback endpoint on a port that was free a moment ago."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+def peak_rss_mb(pid: int) -> float | None:
+    """The process's peak resident set size (VmHWM) in MB, or None if it is gone."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024.0
+    except (FileNotFoundError, ProcessLookupError, PermissionError):
+        return None
+    return None
+
+
+def die_with_parent() -> None:
+    """In a child of the launcher: ask Linux for SIGTERM when the launcher dies (no orphans)."""
+    parent = os.environ.get(PARENT_ENV)
+    if not parent or not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    pr_set_pdeathsig = 1
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != int(parent):  # the launcher died before the request was in place
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
+class Child:
+    """One child process with its output copied, line by line, behind a name prefix."""
+
+    def __init__(self, name: str, argv: list[str], sink) -> None:
+        self.name = name
+        env = {**os.environ, PARENT_ENV: str(os.getpid()), "PYTHONUNBUFFERED": "1"}
+        self.started = time.monotonic()
+        self.popen = subprocess.Popen(
+            [sys.executable, "-m", "shoal", *argv],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            env=env,
+            start_new_session=True,
+            text=True,
+            bufsize=1,
+        )
+        self.ready = threading.Event()
+        self.lines: list[str] = []
+        self.rss_mb: float | None = None
+        self._sink = sink
+        self._reader = threading.Thread(target=self._copy, name=f"log-{name}", daemon=True)
+        self._reader.start()
+
+    def _copy(self) -> None:
+        assert self.popen.stdout is not None
+        for line in self.popen.stdout:
+            line = line.rstrip("\n")
+            if line.endswith(" ready"):
+                self.ready.set()
+            self.lines.append(line)
+            del self.lines[:-50]
+            self._sink(f"{self.name:>9} | {line}")
+
+    @property
+    def pid(self) -> int:
+        """The child's process id."""
+        return self.popen.pid
+
+    def sample_rss(self) -> None:
+        """Remember the child's peak RSS while it is alive."""
+        rss = peak_rss_mb(self.pid)
+        if rss is not None:
+            self.rss_mb = rss
+
+    def stop(self) -> int:
+        """SIGTERM, then SIGKILL after STOP_GRACE_S; returns the exit code."""
+        self.sample_rss()
+        if self.popen.poll() is None:
+            self.popen.send_signal(signal.SIGTERM)
+        try:
+            code = self.popen.wait(STOP_GRACE_S)
+        except subprocess.TimeoutExpired:
+            self._sink(f"{self.name:>9} | did not stop within {STOP_GRACE_S:g} s: killed")
+            self.popen.kill()
+            code = self.popen.wait()
+        self._reader.join(timeout=2.0)
+        return code
+
+
+def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = None) -> dict:
+    """Run router, hub and agents to the end of the run; returns the summary (steps, results, step_ms, agents)."""
+    stop = stop or threading.Event()
+    lock = threading.Lock()
+
+    def default_sink(line: str) -> None:
+        with lock:
+            print(line, file=sys.stderr, flush=True)
+
+    sink = sink or default_sink
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: stop.set())
+    endpoint = settings.listen or free_endpoint()
+    children: list[Child] = []
+    agents: list[Child] = []
+    with tempfile.TemporaryDirectory(prefix="shoal-launch-") as tmp:
+        summary_path = Path(tmp) / "hub-summary.json"
+        try:
+            router = Child("router", ["router", "--listen", endpoint], sink)
+            children.append(router)
+            _wait_ready(router, 10.0, stop)
+            hub_argv = [
+                "hub", "--mode", settings.mode, "--connect", endpoint, "--seed", str(settings.seed),
+                "--min-fish", str(settings.fish), "--radius", str(settings.radius_cm), "--slots", settings.slots,
+                "--hz", str(settings.hz), "--deadline", str(settings.deadline_s), "--namespace", settings.namespace,
+                "--start-timeout", str(settings.start_timeout_s), "--summary", str(summary_path),
+                *(["--steps", str(settings.steps)] if settings.steps is not None else []),
+                *(["--duration", str(settings.duration_s)] if settings.duration_s is not None else []),
+                *(["--plot", settings.plot] if settings.plot else []),
+                *settings.hub_args,
+            ]  # fmt: skip
+            hub = Child("hub", hub_argv, sink)
+            children.append(hub)
+            for i in range(settings.fish):
+                agent_argv = [
+                    "agent", "--id", str(i), "--policy", settings.policy, "--connect", endpoint,
+                    "--namespace", settings.namespace, "--watchdog", str(settings.watchdog_s),
+                ]  # fmt: skip
+                agents.append(Child(f"agent {i}", agent_argv, sink))
+            children.extend(agents)
+            while hub.popen.poll() is None and not stop.is_set():
+                for c in agents:
+                    c.sample_rss()
+                    if c.popen.poll() is not None and not getattr(c, "_reported", False):
+                        c._reported = True  # type: ignore[attr-defined]
+                        sink(f"{'launch':>9} | {c.name} (pid {c.pid}) exited with code {c.popen.returncode}")
+                stop.wait(0.25)
+        finally:
+            interrupted = stop.is_set()
+            for c in agents:
+                c.sample_rss()
+            for c in [*agents, *[c for c in children if c.name == "hub"], *[c for c in children if c.name == "router"]]:
+                c.stop()
+        hub_code = children[1].popen.returncode if len(children) > 1 else None
+        if not summary_path.exists():
+            tail = "\n".join(children[1].lines[-5:]) if len(children) > 1 else ""
+            what = "interrupted before the hub finished" if interrupted else f"the hub exited with code {hub_code}"
+            raise ShoalError(f"launch failed: {what}" + (f"; its last lines:\n{tail}" if tail else ""))
+        summary = json.loads(summary_path.read_text())
+    summary["endpoint"] = endpoint
+    summary["interrupted"] = interrupted
+    summary["agents"] = [
+        {
+            "id": i,
+            "pid": c.pid,
+            "rss_mb": None if c.rss_mb is None else round(c.rss_mb, 1),
+            "exit_code": c.popen.returncode,
+        }
+        for i, c in enumerate(agents)
+    ]
+    return summary
+
+
+def _wait_ready(child: Child, timeout_s: float, stop: threading.Event) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not child.ready.wait(0.05):
+        if child.popen.poll() is not None or time.monotonic() > deadline or stop.is_set():
+            tail = "; ".join(child.lines[-3:])
+            raise ShoalError(f"{child.name} did not start: {tail or 'no output'}")

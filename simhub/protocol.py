@@ -1,0 +1,469 @@
+"""The wire contract: key expressions, the typed and versioned messages, their JSON Schemas, and decoding.
+
+Every message is a JSON object with "type" and "version". Its JSON Schema (draft 2020-12)
+is the one source of truth: `decode` checks a payload against the same schema that
+`json_schema` exports, so what a recording's channel declares is what the code accepts.
+A payload that fails is refused with a `MessageError` whose `reason` is a short, countable
+word (`json`, `type`, `version`, `schema`, `size`). docs/protocol.md describes every field.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Any, ClassVar
+
+from simhub.actions import STOP
+from simhub.errors import ShoalError
+from simhub.observation import OBS_FIELDS, OBS_LAYOUT_VERSION, OBS_SIZE
+
+PROTOCOL_VERSION = 1
+"""Bumped when any message changes incompatibly."""
+DEFAULT_NAMESPACE = "shoal"
+MAX_PAYLOAD_BYTES = 1 << 20
+"""Payloads above this are refused before parsing (a huge array must not cost the receiver memory)."""
+MAX_FISH = 1024
+"""The most fish a swarm message may list."""
+SAFE_STOP = STOP
+"""The safe action (-1): CPG amplitude 0 on every joint, i.e. stop swimming. Not one of the 15 actions."""
+ACTION_SOURCES = ("policy", "watchdog")
+MODES = ("lockstep", "realtime")
+HUB_PHASES = ("waiting", "running", "done")
+
+
+class MessageError(ShoalError):
+    """A payload that is not a valid message; `reason` is one countable word."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason
+
+
+# --- key expressions --------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Keys:
+    """The key expressions of one swarm, under a namespace (default 'shoal')."""
+
+    namespace: str = DEFAULT_NAMESPACE
+
+    def __post_init__(self) -> None:
+        ns = self.namespace
+        if not ns or any(c in ns for c in "*$?#") or ns.startswith("/") or ns.endswith("/") or "//" in ns:
+            raise ShoalError(f"namespace must be a plain key expression like 'shoal' or 'lab/pool1', got {ns!r}")
+
+    def obs(self, fish: int | str) -> str:
+        """Hub or tracker to fish: the fish's observation of one step."""
+        return f"{self.namespace}/fish/{fish}/obs"
+
+    def action(self, fish: int | str) -> str:
+        """Fish to hub: the CPG action answering one observation."""
+        return f"{self.namespace}/fish/{fish}/action"
+
+    def alive(self, fish: int | str) -> str:
+        """The liveliness token a fish's controller holds while it runs."""
+        return f"{self.namespace}/fish/{fish}/alive"
+
+    @property
+    def state(self) -> str:
+        """Hub to all: every fish's true pose and applied action of one step."""
+        return f"{self.namespace}/swarm/state"
+
+    @property
+    def formation(self) -> str:
+        """The formation in force; publishing one changes it."""
+        return f"{self.namespace}/swarm/formation"
+
+    @property
+    def hub_status(self) -> str:
+        """Hub to all, once a second and on change: mode, seed, members, rejection counts."""
+        return f"{self.namespace}/hub/status"
+
+    @property
+    def everything(self) -> str:
+        """Every key of the swarm."""
+        return f"{self.namespace}/**"
+
+    def fish_id(self, key: str) -> int | None:
+        """The fish id in a `fish/{id}/...` key of this namespace, or None."""
+        prefix = f"{self.namespace}/fish/"
+        if not key.startswith(prefix):
+            return None
+        head = key[len(prefix) :].split("/", 1)[0]
+        return int(head) if head.isdigit() else None
+
+
+# --- schema pieces ----------------------------------------------------------------------------
+def _number(description: str, **bounds: float) -> dict:
+    return {"type": "number", "description": description, **bounds}
+
+
+def _integer(description: str, **bounds: int) -> dict:
+    return {"type": "integer", "description": description, **bounds}
+
+
+def _array(items: dict, description: str, n_min: int, n_max: int) -> dict:
+    return {"type": "array", "items": items, "minItems": n_min, "maxItems": n_max, "description": description}
+
+
+_FISH_ID = _integer("fish id", minimum=0, maximum=2**31 - 1)
+_STAMP = _number("wall-clock time of publication, seconds since the Unix epoch", minimum=0)
+_STEP = _integer("control step index (1/25 s each) of the run", minimum=0)
+_COORD = _number("cm in the pool frame", minimum=-1e6, maximum=1e6)
+_ANGLE = _number("rad", minimum=-1e3, maximum=1e3)
+
+_FORMATION_FIELDS = {
+    "centre_cm": _array(_COORD, "target circle centre (x, y) in cm", 2, 2),
+    "radius_cm": _number("target radius R_C in cm", exclusiveMinimum=0, maximum=1e4),
+    "slots_rad": {
+        "type": ["array", "null"],
+        "items": _ANGLE,
+        "minItems": 2,
+        "maxItems": MAX_FISH,
+        "description": "one slot angle per fish in id order (rad, CCW from +x); null = equal spacing for the live fish",
+    },
+    "name": {"type": "string", "maxLength": 64, "description": "preset name or 'custom'"},
+}
+
+
+class Message:
+    """Base of every message type: a frozen dataclass with a JSON Schema and a name on the wire."""
+
+    TYPE: ClassVar[str]
+    FIELDS: ClassVar[dict[str, dict]]
+    DESCRIPTION: ClassVar[str]
+
+    @classmethod
+    def json_schema(cls) -> dict:
+        """The JSON Schema (draft 2020-12) of this message type."""
+        return {
+            "$schema": "https://json-schema.org/draft/2020-12/schema",
+            "$id": f"https://shoal.invalid/schemas/{cls.TYPE}/v{PROTOCOL_VERSION}",
+            "title": cls.TYPE,
+            "description": cls.DESCRIPTION,
+            "type": "object",
+            "properties": {
+                "type": {"const": cls.TYPE},
+                "version": {"const": PROTOCOL_VERSION},
+                **cls.FIELDS,
+            },
+            "required": ["type", "version", *cls.FIELDS],
+            "additionalProperties": False,
+        }
+
+    def to_dict(self) -> dict:
+        """The message as a plain JSON-ready dict."""
+        return {"type": self.TYPE, "version": PROTOCOL_VERSION, **asdict(self)}  # type: ignore[call-overload]
+
+    def encode(self) -> bytes:
+        """Compact JSON bytes; floats round-trip exactly (repr), NaN and infinities are refused."""
+        try:
+            return json.dumps(self.to_dict(), separators=(",", ":"), allow_nan=False).encode()
+        except ValueError as e:
+            raise ShoalError(f"{self.TYPE} has a non-finite number and cannot be sent: {e}") from None
+
+    @classmethod
+    def decode(cls, payload: bytes | bytearray | memoryview | str) -> Message:
+        """The message in `payload`, or MessageError naming why it is refused."""
+        data = parse(payload)
+        kind = data.get("type")
+        if kind != cls.TYPE:
+            raise MessageError("type", f"expected type {cls.TYPE!r}, got {str(kind)[:40]!r}")
+        return cls.from_dict(data)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> Message:
+        """The message in an already-parsed dict, checked against the schema."""
+        if data.get("version") != PROTOCOL_VERSION:
+            raise MessageError(
+                "version", f"{cls.TYPE} version must be {PROTOCOL_VERSION}, got {str(data.get('version'))[:20]!r}"
+            )
+        check(data, cls.json_schema())
+        return cls(**{f.name: data[f.name] for f in fields(cls)})  # type: ignore[call-arg]
+
+
+# --- the message types ------------------------------------------------------------------------
+@dataclass(frozen=True)
+class FishObservation(Message):
+    """One fish's observation at one step, as the simulation hub or the tracker computed it."""
+
+    TYPE: ClassVar[str] = "shoal.FishObservation"
+    DESCRIPTION: ClassVar[str] = "Hub or tracker to fish: the 11 observation values of one step."
+    FIELDS: ClassVar[dict[str, dict]] = {
+        "fish": _FISH_ID,
+        "step": _STEP,
+        "stamp": _STAMP,
+        "layout": {"const": OBS_LAYOUT_VERSION, "description": "observation layout version"},
+        "values": _array(
+            _number("cm or rad, see field order", minimum=-1e6, maximum=1e6),
+            "the observation in the order " + ", ".join(OBS_FIELDS),
+            OBS_SIZE,
+            OBS_SIZE,
+        ),
+        "neighbours": _array(_FISH_ID, "ids of the two neighbours j, k the values refer to", 2, 2),
+    }
+
+    fish: int
+    step: int
+    stamp: float
+    layout: int
+    values: list[float]
+    neighbours: list[int]
+
+
+_CPG_FIELDS = {
+    "amplitude_rad": _array(_number("rad", minimum=0, maximum=10), "R_1..3, joint swing amplitudes", 3, 3),
+    "offset_rad": _array(_number("rad", minimum=-10, maximum=10), "X_1..3, joint offsets (+ bends left)", 3, 3),
+    "frequency_hz": _number("f, joint swing frequency", minimum=0, maximum=100),
+}
+
+
+@dataclass(frozen=True)
+class FishAction(Message):
+    """A fish's CPG action answering the observation of one step (or the watchdog's safe stop)."""
+
+    TYPE: ClassVar[str] = "shoal.FishAction"
+    DESCRIPTION: ClassVar[str] = "Fish to hub: the action index and its CPG parameters answering one observation step."
+    FIELDS: ClassVar[dict[str, dict]] = {
+        "fish": _FISH_ID,
+        "step": _integer("the observation step this answers; -1 if none was seen yet", minimum=-1),
+        "stamp": _STAMP,
+        "action": _integer("action index 0..14 (Table I), or -1 = safe stop (CPG amplitude 0)", minimum=-1, maximum=14),
+        "cpg": {
+            "type": "object",
+            "description": "the CPG parameters of the action",
+            "properties": _CPG_FIELDS,
+            "required": list(_CPG_FIELDS),
+            "additionalProperties": False,
+        },
+        "source": {"enum": list(ACTION_SOURCES), "description": "'policy', or 'watchdog' for a safe stop"},
+    }
+
+    fish: int
+    step: int
+    stamp: float
+    action: int
+    cpg: dict
+    source: str
+
+
+@dataclass(frozen=True)
+class FormationMessage(Message):
+    """The formation in force: circle centre and radius, and the slots (or equal spacing)."""
+
+    TYPE: ClassVar[str] = "shoal.Formation"
+    DESCRIPTION: ClassVar[str] = "The formation in force; publishing one on the formation key changes it."
+    FIELDS: ClassVar[dict[str, dict]] = {"stamp": _STAMP, **_FORMATION_FIELDS}
+
+    stamp: float
+    centre_cm: list[float]
+    radius_cm: float
+    slots_rad: list[float] | None
+    name: str
+
+
+@dataclass(frozen=True)
+class SwarmState(Message):
+    """Every fish's true pose at one step, the action applied to it at that step, and the formation."""
+
+    TYPE: ClassVar[str] = "shoal.SwarmState"
+    DESCRIPTION: ClassVar[str] = (
+        "Hub to all: true poses at step k, the actions applied at k (null after the last step), and the formation."
+    )
+    FIELDS: ClassVar[dict[str, dict]] = {
+        "step": _STEP,
+        "stamp": _STAMP,
+        "seed": _integer("seed of the run", minimum=0, maximum=2**63 - 1),
+        "mode": {"enum": list(MODES)},
+        "fish": _array(_FISH_ID, "fish ids, in the order of the arrays below", 0, MAX_FISH),
+        "xy_cm": _array(_array(_COORD, "x, y", 2, 2), "true positions in cm", 0, MAX_FISH),
+        "heading_rad": _array(_ANGLE, "true headings in rad (CCW from +x)", 0, MAX_FISH),
+        "action": {
+            "type": ["array", "null"],
+            "items": {"type": "integer", "minimum": -1, "maximum": 14},
+            "maxItems": MAX_FISH,
+            "description": "action applied to each fish at this step (-1 = safe stop); null at the final step",
+        },
+        "late": _array(_FISH_ID, "fish whose action missed the step and got the safe stop", 0, MAX_FISH),
+        "formation": {
+            "type": "object",
+            "properties": _FORMATION_FIELDS,
+            "required": list(_FORMATION_FIELDS),
+            "additionalProperties": False,
+            "description": "the formation in force; slots_rad resolved for these fish",
+        },
+    }
+
+    step: int
+    stamp: float
+    seed: int
+    mode: str
+    fish: list[int]
+    xy_cm: list[list[float]]
+    heading_rad: list[float]
+    action: list[int] | None
+    late: list[int]
+    formation: dict
+
+
+@dataclass(frozen=True)
+class HubStatus(Message):
+    """What the hub is doing: its run parameters, members, and what it refused."""
+
+    TYPE: ClassVar[str] = "shoal.HubStatus"
+    DESCRIPTION: ClassVar[str] = "Hub to all, once a second and on change: run parameters, members, rejections."
+    FIELDS: ClassVar[dict[str, dict]] = {
+        "stamp": _STAMP,
+        "phase": {"enum": list(HUB_PHASES)},
+        "mode": {"enum": list(MODES)},
+        "seed": _integer("seed of the run", minimum=0, maximum=2**63 - 1),
+        "step": _STEP,
+        "hz": _number("control rate", exclusiveMinimum=0),
+        "dynamics": {"type": "string", "maxLength": 64},
+        "fish": _array(_FISH_ID, "fish in the pool", 0, MAX_FISH),
+        "rejected": {
+            "type": "object",
+            "additionalProperties": {"type": "integer", "minimum": 0},
+            "description": "messages refused so far, by reason",
+        },
+        "shoal_version": {"type": "string", "maxLength": 64},
+    }
+
+    stamp: float
+    phase: str
+    mode: str
+    seed: int
+    step: int
+    hz: float
+    dynamics: str
+    fish: list[int]
+    rejected: dict
+    shoal_version: str
+
+
+MESSAGE_TYPES: dict[str, type[Message]] = {
+    m.TYPE: m for m in (FishObservation, FishAction, FormationMessage, SwarmState, HubStatus)
+}
+
+
+# --- parsing and checking ---------------------------------------------------------------------
+def _refuse_constant(name: str) -> float:
+    raise MessageError("json", f"non-finite number {name} is not allowed")
+
+
+def parse(payload: bytes | bytearray | memoryview | str) -> dict:
+    """The JSON object in `payload`; MessageError for oversize, non-UTF-8, non-JSON, NaN or non-objects."""
+    if len(payload) > MAX_PAYLOAD_BYTES:
+        raise MessageError("size", f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD_BYTES}")
+    try:
+        text = payload if isinstance(payload, str) else bytes(payload).decode("utf-8")
+        data = json.loads(text, parse_constant=_refuse_constant)
+    except MessageError:
+        raise
+    except (UnicodeDecodeError, ValueError, RecursionError) as e:
+        raise MessageError("json", f"not JSON: {str(e)[:80]}") from None
+    if not isinstance(data, dict):
+        raise MessageError("json", f"expected a JSON object, got {type(data).__name__}")
+    return data
+
+
+def decode_any(payload: bytes | bytearray | memoryview | str) -> Message:
+    """Any known message, by its "type"."""
+    data = parse(payload)
+    cls = MESSAGE_TYPES.get(data.get("type"))  # type: ignore[arg-type]
+    if cls is None:
+        raise MessageError("type", f"unknown message type {str(data.get('type'))[:40]!r}")
+    return cls.from_dict(data)
+
+
+_JSON_TYPES: dict[str, tuple[type, ...]] = {
+    "object": (dict,),
+    "array": (list,),
+    "string": (str,),
+    "boolean": (bool,),
+    "null": (type(None),),
+}
+
+
+def _is_type(value: Any, kind: str) -> bool:
+    if kind == "integer":
+        return isinstance(value, int) and not isinstance(value, bool)
+    if kind == "number":
+        return isinstance(value, int | float) and not isinstance(value, bool)
+    return isinstance(value, _JSON_TYPES[kind])
+
+
+def check(value: Any, schema: dict, path: str = "$") -> None:
+    """Check `value` against the subset of JSON Schema these messages use; MessageError('schema') if not."""
+
+    def fail(what: str) -> None:
+        raise MessageError("schema", f"{path}: {what}")
+
+    if "const" in schema and (type(value) is not type(schema["const"]) or value != schema["const"]):
+        fail(f"must be {schema['const']!r}, got {str(value)[:40]!r}")
+    if "enum" in schema and value not in schema["enum"]:
+        fail(f"must be one of {schema['enum']}, got {str(value)[:40]!r}")
+    kinds = schema.get("type")
+    if kinds is not None:
+        kinds = [kinds] if isinstance(kinds, str) else kinds
+        if not any(_is_type(value, k) for k in kinds):
+            fail(f"must be {' or '.join(kinds)}, got {type(value).__name__}")
+    if _is_type(value, "number"):
+        if not math.isfinite(value):
+            fail(f"must be finite, got {value!r}")
+        if "minimum" in schema and value < schema["minimum"]:
+            fail(f"must be >= {schema['minimum']}, got {value!r}")
+        if "maximum" in schema and value > schema["maximum"]:
+            fail(f"must be <= {schema['maximum']}, got {value!r}")
+        if "exclusiveMinimum" in schema and value <= schema["exclusiveMinimum"]:
+            fail(f"must be > {schema['exclusiveMinimum']}, got {value!r}")
+    elif isinstance(value, str):
+        if "maxLength" in schema and len(value) > schema["maxLength"]:
+            fail(f"must be at most {schema['maxLength']} characters")
+    elif isinstance(value, list):
+        if len(value) < schema.get("minItems", 0) or len(value) > schema.get("maxItems", MAX_FISH):
+            fail(f"must have {schema.get('minItems', 0)}..{schema.get('maxItems', MAX_FISH)} items, got {len(value)}")
+        items = schema.get("items")
+        if items is not None:
+            for i, item in enumerate(value):
+                check(item, items, f"{path}[{i}]")
+    elif isinstance(value, dict):
+        properties = schema.get("properties", {})
+        for name in schema.get("required", ()):
+            if name not in value:
+                fail(f"missing field {name!r}")
+        extra = schema.get("additionalProperties", True)
+        for name, item in value.items():
+            if name in properties:
+                check(item, properties[name], f"{path}.{name}")
+            elif extra is False:
+                fail(f"unexpected field {str(name)[:40]!r}")
+            elif isinstance(extra, dict):
+                check(item, extra, f"{path}.{name}")
+
+
+def all_schemas() -> dict[str, dict]:
+    """Every message type's JSON Schema, by type name."""
+    return {name: cls.json_schema() for name, cls in MESSAGE_TYPES.items()}
+
+
+def cpg_parameters(action_index: int) -> dict:
+    """The CPG parameters of an action index as sent on the wire (SAFE_STOP: amplitude, offset, f all 0)."""
+    from simhub.actions import CPG_AMPLITUDE_RAD, CPG_FREQUENCY_HZ, CPG_OFFSET_RAD
+
+    if action_index == SAFE_STOP:
+        return {"amplitude_rad": [0.0, 0.0, 0.0], "offset_rad": [0.0, 0.0, 0.0], "frequency_hz": 0.0}
+    return {
+        "amplitude_rad": CPG_AMPLITUDE_RAD[action_index].tolist(),
+        "offset_rad": CPG_OFFSET_RAD[action_index].tolist(),
+        "frequency_hz": float(CPG_FREQUENCY_HZ[action_index]),
+    }
+
+
+_CPG_TABLE = {a: cpg_parameters(a) for a in range(SAFE_STOP, 15)}
+
+
+def check_action_cpg(message: FishAction) -> None:
+    """MessageError('cpg') unless the CPG parameters are exactly those of the action index."""
+    if message.cpg != _CPG_TABLE[message.action]:
+        raise MessageError("cpg", f"CPG parameters do not match action {message.action} of Table I")

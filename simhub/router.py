@@ -1,0 +1,32 @@
+"""The embedded Zenoh router every shoal process connects to (eclipse-zenoh in router mode; no zenohd)."""
+
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+from pathlib import Path
+
+from simhub.transport import DEFAULT_ENDPOINT, open_session, zenoh_config
+
+log = logging.getLogger("shoal.router")
+
+
+def run_router(
+    listen: list[str] | None = None,
+    config_file: str | Path | None = None,
+    multicast: bool = False,
+    stop: threading.Event | None = None,
+) -> None:
+    """Serve as the swarm's router until `stop` is set or SIGINT/SIGTERM arrives."""
+    endpoints = listen or ([] if config_file else [DEFAULT_ENDPOINT])
+    conf = zenoh_config("router", listen=endpoints, config_file=config_file, multicast=multicast)
+    stop = stop or threading.Event()
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: stop.set())
+    with open_session(conf, "shoal router") as session:
+        log.info("router %s listening on %s", session.zid(), ", ".join(endpoints) or "the config's endpoints")
+        print("router ready", flush=True)
+        stop.wait()
+    log.info("router stopped")
