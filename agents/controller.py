@@ -79,6 +79,8 @@ def run_agent(
     max_actions: int | None = None,
 ) -> dict:
     """Control fish `fish_id` over `session` until `stop` is set; returns counts of what happened."""
+    import zenoh
+
     if not watchdog_s > 0:
         raise ShoalError(f"watchdog must be > 0 s, got {watchdog_s!r}")
     stop = stop or threading.Event()
@@ -89,7 +91,9 @@ def run_agent(
         raise ShoalError(f"fish id {fish_id} is already in use in namespace {namespace!r}: choose another --id")
     inbox: queue.SimpleQueue = queue.SimpleQueue()
     obs_key = keys.obs(fish_id)
-    publisher = session.declare_publisher(keys.action(fish_id), express=True)
+    publisher = session.declare_publisher(
+        keys.action(fish_id), express=True, congestion_control=zenoh.CongestionControl.BLOCK
+    )
     subscriber = session.declare_subscriber(obs_key, lambda sample: inbox.put(sample.payload.to_bytes()))
     token = session.liveliness().declare_token(keys.alive(fish_id))
     log.info("fish %d ready: %s -> %s, watchdog %.2f s", fish_id, obs_key, keys.action(fish_id), watchdog_s)

@@ -177,7 +177,7 @@ def cmd_hub(args: argparse.Namespace) -> int:
     if args.plot and episode is not None:
         from simhub.plot import plot_episode
 
-        plot_episode(episode, args.plot, model=settings.model, title=f"hub, {settings.mode}, seed {settings.seed}")
+        plot_episode(episode, args.plot, model=settings.model, title=f"{len(episode.poses[0])} fish over Zenoh, {settings.mode}, seed {settings.seed}, {summary['steps']} steps")
         summary["plot"] = args.plot
     text = json.dumps(summary)
     if args.summary:

@@ -139,7 +139,7 @@ class SwarmSim:
         fish = sorted(set(fish))
         if fish == self.members:
             return False
-        old = {f: i for i, f in enumerate(self.members)}
+        old = {} if self.pool is None else {f: i for i, f in enumerate(self.members)}
         poses = None if self.pool is None else (self.pool.xy_cm[0].copy(), self.pool.heading_rad[0].copy())
         motion = None if self.pool is None else self.pool.motion_state[0].copy()
         self.members = fish
@@ -428,7 +428,7 @@ def run_hub(
             log.info("fish in the pool at step %d: %s", sim.step, alive)
             for f in alive:
                 if f not in publishers:
-                    publishers[f] = session.declare_publisher(keys.obs(f), express=True)
+                    publishers[f] = session.declare_publisher(keys.obs(f), express=True, congestion_control=zenoh.CongestionControl.BLOCK)
             with inbox.lock:
                 inbox.members = set(sim.members)
             publish_status()

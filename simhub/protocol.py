@@ -370,7 +370,8 @@ def parse(payload: bytes | bytearray | memoryview | str) -> dict:
 def decode_any(payload: bytes | bytearray | memoryview | str) -> Message:
     """Any known message, by its "type"."""
     data = parse(payload)
-    cls = MESSAGE_TYPES.get(data.get("type"))  # type: ignore[arg-type]
+    kind = data.get("type")
+    cls = MESSAGE_TYPES.get(kind) if isinstance(kind, str) else None
     if cls is None:
         raise MessageError("type", f"unknown message type {str(data.get('type'))[:40]!r}")
     return cls.from_dict(data)

@@ -49,8 +49,11 @@ def test_sim_table_and_plot(tmp_path):
 def test_demo_runs_the_main_job_and_says_what_it_is(tmp_path):
     out = shoal("demo", cwd=tmp_path)
     assert out.returncode == 0, out.stderr
-    assert "not built yet" in out.stdout and "shoal sim --fish 4" in out.stdout
+    assert "4 agent processes" in out.stdout and "shoal launch --fish 4" in out.stdout
+    assert "1500 steps, lockstep" in out.stdout and "steady" in out.stdout and "peak RSS MB" in out.stdout
+    assert str(tmp_path / "shoal-demo.png") in out.stdout
     assert (tmp_path / "shoal-demo.png").stat().st_size > 10_000
+    assert "agent 3 |" in out.stderr  # each process's log, prefixed
 
 
 @pytest.mark.parametrize(
