@@ -177,7 +177,8 @@ def cmd_hub(args: argparse.Namespace) -> int:
     if args.plot and episode is not None:
         from simhub.plot import plot_episode
 
-        plot_episode(episode, args.plot, model=settings.model, title=f"{len(episode.poses[0])} fish over Zenoh, {settings.mode}, seed {settings.seed}, {summary['steps']} steps")
+        title = f"{episode.n_fish} fish over Zenoh, {settings.mode}, seed {settings.seed}, {summary['steps']} steps"
+        plot_episode(episode, args.plot, model=settings.model, title=title)
         summary["plot"] = args.plot
     text = json.dumps(summary)
     if args.summary:

@@ -386,6 +386,7 @@ def run_hub(
     inbox = _Inbox(sim, keys, rejects)
     lockstep = settings.mode == "lockstep"
     publishers: dict[int, object] = {}
+    block = zenoh.CongestionControl.BLOCK  # DROP (zenoh's default) loses messages in bursts on a busy machine
     state_pub = session.declare_publisher(keys.state)
     status_pub = session.declare_publisher(keys.hub_status)
     formation_pub = session.declare_publisher(keys.formation, allowed_destination=zenoh.Locality.REMOTE)
@@ -428,7 +429,7 @@ def run_hub(
             log.info("fish in the pool at step %d: %s", sim.step, alive)
             for f in alive:
                 if f not in publishers:
-                    publishers[f] = session.declare_publisher(keys.obs(f), express=True, congestion_control=zenoh.CongestionControl.BLOCK)
+                    publishers[f] = session.declare_publisher(keys.obs(f), express=True, congestion_control=block)
             with inbox.lock:
                 inbox.members = set(sim.members)
             publish_status()
