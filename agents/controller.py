@@ -139,4 +139,5 @@ def run_agent(
         subscriber.undeclare()
         publisher.undeclare()
     counts["rejected"] = rejects.counts()
+    counts["cpu_s"] = round(time.process_time(), 3)
     return counts

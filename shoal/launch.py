@@ -143,11 +143,15 @@ class Child:
         if rss is not None:
             self.rss_mb = rss
 
-    def stop(self) -> int:
-        """SIGTERM, then SIGKILL after STOP_GRACE_S; returns the exit code."""
+    def terminate(self) -> None:
+        """Ask the child to stop (SIGTERM), remembering its peak RSS first."""
         self.sample_rss()
         if self.popen.poll() is None:
             self.popen.send_signal(signal.SIGTERM)
+
+    def stop(self) -> int:
+        """SIGTERM, then SIGKILL after STOP_GRACE_S; returns the exit code."""
+        self.terminate()
         try:
             code = self.popen.wait(STOP_GRACE_S)
         except subprocess.TimeoutExpired:
@@ -209,7 +213,7 @@ def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = N
         finally:
             interrupted = stop.is_set()
             for c in agents:
-                c.sample_rss()
+                c.terminate()  # all at once, then wait for each
             for c in [*agents, *[c for c in children if c.name == "hub"], *[c for c in children if c.name == "router"]]:
                 c.stop()
         hub_code = children[1].popen.returncode if len(children) > 1 else None

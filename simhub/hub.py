@@ -36,7 +36,7 @@ from simhub.episode import EpisodeResult
 from simhub.errors import ShoalError, require_choice, require_positive
 from simhub.formation import POOL_CENTRE_CM, Formation, preset_slots
 from simhub.geometry import TWO_PI, wrap_angle
-from simhub.metrics import near_pairs
+from simhub.metrics import near_pairs, step_errors
 from simhub.protocol import (
     MODES,
     FishAction,
@@ -129,7 +129,6 @@ class SwarmSim:
         )
         self._segment: list[tuple] = []
         """Per state since the last membership or formation change: pose, errors, collision onsets, action."""
-        self._near: np.ndarray | None = None
         self._parked: dict[int, tuple] = {}
         """Poses of fish kept while fewer than two are live (the pool cannot step one fish)."""
 
@@ -143,7 +142,7 @@ class SwarmSim:
         poses = None if self.pool is None else (self.pool.xy_cm[0].copy(), self.pool.heading_rad[0].copy())
         motion = None if self.pool is None else self.pool.motion_state[0].copy()
         self.members = fish
-        self._segment, self._near = [], None
+        self._segment = []
         if len(fish) < 2:
             if self.pool is not None:
                 self._parked = {f: (poses[0][old[f]], poses[1][old[f]], motion[old[f]]) for f in fish if f in old}
@@ -244,34 +243,43 @@ class SwarmSim:
         return applied, late
 
     def _record(self, action: list[int] | None) -> None:
-        """Append the current true state to the segment (the first state of a segment has no action)."""
+        """Append the current true pose to the segment (the first state of a segment has no action)."""
         assert self.pool is not None
-        err = self.pool.errors()
-        near = near_pairs(err.distances_cm, self.pool.task.body_width_cm)[0]
-        onsets = int(np.sum(near & ~self._near)) if self._near is not None else 0
-        self._near = near
-        pose = np.concatenate([self.pool.xy_cm[0], self.pool.heading_rad[0][:, None]], axis=-1)
-        self._segment.append((pose, err.tracking_sq_cm2[0], err.formation_sq_cm2[0], onsets, action))
+        self._segment.append((self.pool.xy_cm[0].copy(), self.pool.heading_rad[0].copy(), action))
 
     def _new_segment(self) -> None:
-        self._segment, self._near = [], None
+        self._segment = []
         if self.pool is not None:
             self._record(None)
 
     def segment(self) -> EpisodeResult | None:
-        """The run since the last membership or formation change, as an evaluated episode."""
-        if len(self._segment) < 2:
+        """The run since the last membership or formation change, as an evaluated episode.
+
+        Errors are computed here for all its states at once (one formation throughout), not per step.
+        """
+        if len(self._segment) < 2 or self.pool is None:
             return None
-        poses, tracking, formation, onsets, _ = zip(*self._segment, strict=True)
-        actions = [s[4] for s in self._segment[1:]]
-        assert self.pool is not None
+        pool = self.pool
+        xy = np.stack([s[0] for s in self._segment])
+        heading = np.stack([s[1] for s in self._segment])
+        t = len(xy)
+        ring = None if pool._ring is None else np.broadcast_to(pool._ring, (t, *pool._ring.shape[1:]))
+        err = step_errors(
+            xy,
+            np.broadcast_to(pool.centre_cm, (t, 2)),
+            np.broadcast_to(pool.radius_cm, (t,)),
+            np.broadcast_to(pool.expected_cm, (t, *pool.expected_cm.shape[1:])),
+            ring,
+        )
+        near = near_pairs(err.distances_cm, pool.task.body_width_cm)
+        onsets = np.concatenate([[0], np.sum(near[1:] & ~near[:-1], axis=-1)])
         return EpisodeResult(
-            self.pool.formation(0),
-            np.stack(poses),
-            np.stack(tracking),
-            np.stack(formation),
-            np.asarray(onsets),
-            np.asarray(actions),
+            pool.formation(0),
+            np.concatenate([xy, heading[..., None]], axis=-1),
+            err.tracking_sq_cm2,
+            err.formation_sq_cm2,
+            onsets,
+            np.asarray([s[2] for s in self._segment[1:]]),
             self.settings.seed,
         )
 
@@ -387,7 +395,7 @@ def run_hub(
     lockstep = settings.mode == "lockstep"
     publishers: dict[int, object] = {}
     block = zenoh.CongestionControl.BLOCK  # DROP (zenoh's default) loses messages in bursts on a busy machine
-    state_pub = session.declare_publisher(keys.state)
+    state_pub = session.declare_publisher(keys.state, congestion_control=block)
     status_pub = session.declare_publisher(keys.hub_status)
     formation_pub = session.declare_publisher(keys.formation, allowed_destination=zenoh.Locality.REMOTE)
     subscribers = [

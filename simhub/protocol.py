@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass, fields
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 from simhub.actions import STOP
@@ -153,7 +154,10 @@ class Message:
 
     def to_dict(self) -> dict:
         """The message as a plain JSON-ready dict."""
-        return {"type": self.TYPE, "version": PROTOCOL_VERSION, **asdict(self)}  # type: ignore[call-overload]
+        out = {"type": self.TYPE, "version": PROTOCOL_VERSION}
+        for name in self.FIELDS:
+            out[name] = getattr(self, name)
+        return out
 
     def encode(self) -> bytes:
         """Compact JSON bytes; floats round-trip exactly (repr), NaN and infinities are refused."""
@@ -178,8 +182,12 @@ class Message:
             raise MessageError(
                 "version", f"{cls.TYPE} version must be {PROTOCOL_VERSION}, got {str(data.get('version'))[:20]!r}"
             )
-        check(data, cls.json_schema())
-        return cls(**{f.name: data[f.name] for f in fields(cls)})  # type: ignore[call-arg]
+        checker = cls.__dict__.get("_checker")
+        if checker is None:
+            checker = compile_schema(cls.json_schema())
+            cls._checker = checker  # type: ignore[attr-defined]
+        checker(data, "$")
+        return cls(**{name: data[name] for name in cls.FIELDS})  # type: ignore[call-arg]
 
 
 # --- the message types ------------------------------------------------------------------------
@@ -383,64 +391,128 @@ _JSON_TYPES: dict[str, tuple[type, ...]] = {
     "string": (str,),
     "boolean": (bool,),
     "null": (type(None),),
+    "integer": (int,),
+    "number": (int, float),
 }
 
+Checker = Callable[[Any, str], None]
 
-def _is_type(value: Any, kind: str) -> bool:
-    if kind == "integer":
-        return isinstance(value, int) and not isinstance(value, bool)
-    if kind == "number":
-        return isinstance(value, int | float) and not isinstance(value, bool)
-    return isinstance(value, _JSON_TYPES[kind])
+
+def _fail(path: str, what: str) -> None:
+    raise MessageError("schema", f"{path}: {what}")
+
+
+def compile_schema(schema: dict) -> Checker:
+    """A function checking a value against `schema` (the subset of JSON Schema these messages use).
+
+    Compiled once per message type, so decoding walks no schema dicts.
+    """
+    checks: list[Checker] = []
+    if "const" in schema:
+        const = schema["const"]
+
+        def check_const(v: Any, path: str) -> None:
+            if type(v) is not type(const) or v != const:
+                _fail(path, f"must be {const!r}, got {str(v)[:40]!r}")
+
+        checks.append(check_const)
+    if "enum" in schema:
+        options = schema["enum"]
+
+        def check_enum(v: Any, path: str) -> None:
+            if not isinstance(v, str | int | float | type(None)) or v not in options:
+                _fail(path, f"must be one of {options}, got {str(v)[:40]!r}")
+
+        checks.append(check_enum)
+    if "type" in schema:
+        kinds = [schema["type"]] if isinstance(schema["type"], str) else list(schema["type"])
+        allowed = tuple(t for k in kinds for t in _JSON_TYPES[k])
+        refuse_float = "integer" in kinds and "number" not in kinds
+
+        def check_type(v: Any, path: str) -> None:
+            if not isinstance(v, allowed) or (type(v) is bool and "boolean" not in kinds):
+                _fail(path, f"must be {' or '.join(kinds)}, got {type(v).__name__}")
+            if refuse_float and type(v) is float:
+                _fail(path, f"must be integer, got {v!r}")
+
+        checks.append(check_type)
+    low, high = schema.get("minimum", -math.inf), schema.get("maximum", math.inf)
+    above = schema.get("exclusiveMinimum", -math.inf)
+    if {"minimum", "maximum", "exclusiveMinimum"} & schema.keys() or schema.get("type") == "number":
+
+        def check_bounds(v: Any, path: str) -> None:
+            if isinstance(v, int | float) and type(v) is not bool:
+                if not math.isfinite(v):
+                    _fail(path, f"must be finite, got {v!r}")
+                if not low <= v <= high:
+                    _fail(path, f"must be in [{low}, {high}], got {v!r}")
+                if not v > above:
+                    _fail(path, f"must be > {above}, got {v!r}")
+
+        checks.append(check_bounds)
+    if "maxLength" in schema:
+        longest = schema["maxLength"]
+
+        def check_length(v: Any, path: str) -> None:
+            if isinstance(v, str) and len(v) > longest:
+                _fail(path, f"must be at most {longest} characters")
+
+        checks.append(check_length)
+    if "items" in schema or "minItems" in schema or "maxItems" in schema:
+        n_min, n_max = schema.get("minItems", 0), schema.get("maxItems", MAX_FISH)
+        items = schema.get("items", {})
+        item = compile_schema(items) if items else None
+        # Arrays of bounded numbers (the poses and observations) take a fast path; a failure is re-checked slowly.
+        simple = set(items) <= {"type", "minimum", "maximum", "description"}
+        fast = simple and items.get("type") in ("number", "integer")
+        lo, hi = items.get("minimum", -math.inf), items.get("maximum", math.inf)
+        numeric = (int,) if items.get("type") == "integer" else (int, float)
+
+        def check_items(v: Any, path: str) -> None:
+            if isinstance(v, list):
+                if not n_min <= len(v) <= n_max:
+                    _fail(path, f"must have {n_min}..{n_max} items, got {len(v)}")
+                if item is None:
+                    return
+                if fast and all(type(x) in numeric and lo <= x <= hi for x in v):
+                    return
+                for i, x in enumerate(v):
+                    item(x, f"{path}[{i}]")
+
+        checks.append(check_items)
+    if "properties" in schema or "additionalProperties" in schema:
+        properties = {name: compile_schema(sub) for name, sub in schema.get("properties", {}).items()}
+        required = tuple(schema.get("required", ()))
+        extra = schema.get("additionalProperties", True)
+        extra_check = compile_schema(extra) if isinstance(extra, dict) else None
+
+        def check_object(v: Any, path: str) -> None:
+            if not isinstance(v, dict):
+                return
+            for name in required:
+                if name not in v:
+                    _fail(path, f"missing field {name!r}")
+            for name, x in v.items():
+                sub = properties.get(name)
+                if sub is not None:
+                    sub(x, f"{path}.{name}")
+                elif extra is False:
+                    _fail(path, f"unexpected field {str(name)[:40]!r}")
+                elif extra_check is not None:
+                    extra_check(x, f"{path}.{name}")
+
+        checks.append(check_object)
+
+    def check_all(v: Any, path: str = "$") -> None:
+        for c in checks:
+            c(v, path)
+
+    return check_all
 
 
 def check(value: Any, schema: dict, path: str = "$") -> None:
-    """Check `value` against the subset of JSON Schema these messages use; MessageError('schema') if not."""
-
-    def fail(what: str) -> None:
-        raise MessageError("schema", f"{path}: {what}")
-
-    if "const" in schema and (type(value) is not type(schema["const"]) or value != schema["const"]):
-        fail(f"must be {schema['const']!r}, got {str(value)[:40]!r}")
-    if "enum" in schema and value not in schema["enum"]:
-        fail(f"must be one of {schema['enum']}, got {str(value)[:40]!r}")
-    kinds = schema.get("type")
-    if kinds is not None:
-        kinds = [kinds] if isinstance(kinds, str) else kinds
-        if not any(_is_type(value, k) for k in kinds):
-            fail(f"must be {' or '.join(kinds)}, got {type(value).__name__}")
-    if _is_type(value, "number"):
-        if not math.isfinite(value):
-            fail(f"must be finite, got {value!r}")
-        if "minimum" in schema and value < schema["minimum"]:
-            fail(f"must be >= {schema['minimum']}, got {value!r}")
-        if "maximum" in schema and value > schema["maximum"]:
-            fail(f"must be <= {schema['maximum']}, got {value!r}")
-        if "exclusiveMinimum" in schema and value <= schema["exclusiveMinimum"]:
-            fail(f"must be > {schema['exclusiveMinimum']}, got {value!r}")
-    elif isinstance(value, str):
-        if "maxLength" in schema and len(value) > schema["maxLength"]:
-            fail(f"must be at most {schema['maxLength']} characters")
-    elif isinstance(value, list):
-        if len(value) < schema.get("minItems", 0) or len(value) > schema.get("maxItems", MAX_FISH):
-            fail(f"must have {schema.get('minItems', 0)}..{schema.get('maxItems', MAX_FISH)} items, got {len(value)}")
-        items = schema.get("items")
-        if items is not None:
-            for i, item in enumerate(value):
-                check(item, items, f"{path}[{i}]")
-    elif isinstance(value, dict):
-        properties = schema.get("properties", {})
-        for name in schema.get("required", ()):
-            if name not in value:
-                fail(f"missing field {name!r}")
-        extra = schema.get("additionalProperties", True)
-        for name, item in value.items():
-            if name in properties:
-                check(item, properties[name], f"{path}.{name}")
-            elif extra is False:
-                fail(f"unexpected field {str(name)[:40]!r}")
-            elif isinstance(extra, dict):
-                check(item, extra, f"{path}.{name}")
+    """Check `value` against `schema`; MessageError('schema') naming the first bad field if it does not fit."""
+    compile_schema(schema)(value, path)
 
 
 def all_schemas() -> dict[str, dict]:
