@@ -1,4 +1,4 @@
-"""Zenoh runtime figures: lockstep step time against a raw ping-pong round trip, realtime lateness, agent RSS and start-up.
+"""Zenoh runtime figures: lockstep step time beside a raw ping-pong round trip, realtime lateness, agent RSS, start-up.
 
     python benchmarks/bench_runtime.py                       # the full set (about 10 min)
     python benchmarks/bench_runtime.py --fish 2 10 --realtime-s 10 --starts 3
@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from shoal.launch import Child, LaunchSettings, free_endpoint, launch  # noqa: E402
-from simhub.protocol import FishAction, FishObservation, Keys  # noqa: E402
+from simhub.protocol import FishObservation, Keys  # noqa: E402
 from simhub.transport import client_session  # noqa: E402
 
 
@@ -100,7 +100,6 @@ def start_to_first_action_s(repeats: int) -> list[float]:
             sub.undeclare()
             pub.undeclare()
     router.stop()
-    _ = FishAction  # the answer is a FishAction; its arrival time is what counts
     return out
 
 
@@ -108,8 +107,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--fish", type=int, nargs="+", default=[2, 3, 10, 30, 100])
     parser.add_argument("--steps", type=int, default=300, help="lockstep steps per run")
-    parser.add_argument("--realtime-fish", type=int, default=100)
-    parser.add_argument("--realtime-s", type=float, default=60.0)
+    parser.add_argument("--realtime-fish", type=int, nargs="+", default=[10, 30, 100])
+    parser.add_argument("--realtime-s", type=float, default=30.0)
     parser.add_argument("--starts", type=int, default=5, help="agent start-up repeats")
     parser.add_argument("--policy", default="default")
     parser.add_argument("--out", default=str(ROOT / "docs" / "runtime"), help="folder for the JSON and the PNG")
@@ -124,7 +123,7 @@ def main() -> None:
     results["lockstep"] = []
     for n in tqdm(args.fish, desc="lockstep"):
         rtt = ping_pong_ms()
-        summary = launch(LaunchSettings(fish=n, policy=args.policy, steps=args.steps, start_timeout_s=120), quiet)
+        summary = launch(LaunchSettings(fish=n, policy=args.policy, steps=args.steps, start_timeout_s=180), quiet)
         row = {
             "fish": n,
             "rtt_ms": rtt,
@@ -133,32 +132,38 @@ def main() -> None:
             "ratio": summary["step_ms"]["median"] / rtt,
             "missing_actions": summary["missing_actions"],
             "agent_rss_mb_max": max(a["rss_mb"] for a in summary["agents"]),
+            "agent_cpu_ms_per_action_incl_start": 1e3
+            * sum(a["cpu_s"] or 0.0 for a in summary["agents"])
+            / max(summary["steps"] * n, 1),
         }
         results["lockstep"].append(row)
         tqdm.write(json.dumps(row))
-    with tqdm(total=1, desc=f"realtime {args.realtime_fish} fish {args.realtime_s:g} s") as bar:
+    results["realtime"] = []
+    for n in tqdm(args.realtime_fish, desc=f"realtime {args.realtime_s:g} s"):
         summary = launch(
             LaunchSettings(
-                fish=args.realtime_fish, policy=args.policy, mode="realtime", duration_s=args.realtime_s,
-                start_timeout_s=180,
+                fish=n, policy=args.policy, mode="realtime", duration_s=args.realtime_s, start_timeout_s=180
             ),
             quiet,
-        )  # fmt: skip
-        bar.update()
-    steps = summary["steps"]
-    results["realtime"] = {
-        "fish": args.realtime_fish,
-        "duration_s": args.realtime_s,
-        "steps": steps,
-        "late_steps": summary["late_steps"],
-        "late_fraction": summary["late_steps"] / max(steps, 1),
-        "rate_hz": steps / args.realtime_s,
-        "tick_median_ms": summary["step_ms"]["median"],
-        "tick_p99_ms": summary["step_ms"]["p99"],
-        "missing_action_fraction": summary["missing_actions"] / max(steps * args.realtime_fish, 1),
-        "agent_rss_mb_max": max(a["rss_mb"] for a in summary["agents"]),
-    }
-    tqdm.write(json.dumps(results["realtime"]))
+        )
+        steps = summary["steps"]
+        agent_cpu_s = sum(a["cpu_s"] or 0.0 for a in summary["agents"])
+        row = {
+            "fish": n,
+            "hz": 25.0,
+            "duration_s": args.realtime_s,
+            "steps": steps,
+            "rate_hz": steps / args.realtime_s,
+            "late_steps": summary["late_steps"],
+            "late_fraction": summary["late_steps"] / max(steps, 1),
+            "missing_action_fraction": summary["missing_actions"] / max(steps * n, 1),
+            "tick_median_ms": summary["step_ms"]["median"],
+            "tick_p99_ms": summary["step_ms"]["p99"],
+            "cpu_s": {"agents": agent_cpu_s, **summary["cpu_s"]},
+            "agent_rss_mb_max": max(a["rss_mb"] for a in summary["agents"]),
+        }
+        results["realtime"].append(row)
+        tqdm.write(json.dumps(row))
     starts = start_to_first_action_s(args.starts)
     results["agent_start_s"] = {"median": float(np.median(starts)), "max": float(np.max(starts)), "all": starts}
     tqdm.write(json.dumps(results["agent_start_s"]))

@@ -27,6 +27,8 @@ PARENT_ENV = "SHOAL_PARENT_PID"
 """Set for every child: the child asks the kernel for SIGTERM when this process dies."""
 STOP_GRACE_S = 5.0
 """How long a child gets to exit after SIGTERM before it is killed."""
+STARTING_AT_ONCE = 4
+"""Agents started together before waiting for one of them to be ready."""
 
 
 @dataclass(frozen=True)
@@ -82,6 +84,15 @@ def peak_rss_mb(pid: int) -> float | None:
     return None
 
 
+def cpu_s(pid: int) -> float | None:
+    """CPU time (user + system, s) the process has used so far, or None if it is gone."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (FileNotFoundError, ProcessLookupError, PermissionError):
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def die_with_parent() -> None:
     """In a child of the launcher: ask Linux for SIGTERM when the launcher dies (no orphans)."""
     parent = os.environ.get(PARENT_ENV)
@@ -118,6 +129,7 @@ class Child:
         self.ready = threading.Event()
         self.lines: list[str] = []
         self.rss_mb: float | None = None
+        self.cpu_s: float | None = None
         self._sink = sink
         self._reader = threading.Thread(target=self._copy, name=f"log-{name}", daemon=True)
         self._reader.start()
@@ -139,9 +151,11 @@ class Child:
 
     def sample_rss(self) -> None:
         """Remember the child's peak RSS while it is alive."""
-        rss = peak_rss_mb(self.pid)
+        rss, cpu = peak_rss_mb(self.pid), cpu_s(self.pid)
         if rss is not None:
             self.rss_mb = rss
+        if cpu is not None:
+            self.cpu_s = cpu
 
     def terminate(self) -> None:
         """Ask the child to stop (SIGTERM), remembering its peak RSS first."""
@@ -197,13 +211,21 @@ def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = N
             hub = Child("hub", hub_argv, sink)
             children.append(hub)
             for i in range(settings.fish):
+                # At most STARTING_AT_ONCE agents start together: on a small machine a hundred
+                # interpreters starting at once would starve the router past the connect timeout.
+                while sum(not c.ready.is_set() for c in agents) >= STARTING_AT_ONCE and not stop.is_set():
+                    _check_started(agents)
+                    stop.wait(0.02)
                 agent_argv = [
                     "agent", "--id", str(i), "--policy", settings.policy, "--connect", endpoint,
                     "--namespace", settings.namespace, "--watchdog", str(settings.watchdog_s),
                 ]  # fmt: skip
                 agents.append(Child(f"agent {i}", agent_argv, sink))
-            children.extend(agents)
+                children.append(agents[-1])
             while hub.popen.poll() is None and not stop.is_set():
+                _check_started(agents)
+                hub.sample_rss()
+                router.sample_rss()
                 for c in agents:
                     c.sample_rss()
                     if c.popen.poll() is not None and not getattr(c, "_reported", False):
@@ -229,11 +251,21 @@ def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = N
             "id": i,
             "pid": c.pid,
             "rss_mb": None if c.rss_mb is None else round(c.rss_mb, 1),
+            "cpu_s": c.cpu_s,
             "exit_code": c.popen.returncode,
         }
         for i, c in enumerate(agents)
     ]
+    summary["cpu_s"] = {c.name: c.cpu_s for c in children if c.name in ("router", "hub")}
     return summary
+
+
+def _check_started(agents: list[Child]) -> None:
+    """ShoalError if an agent exited before it was ready."""
+    for c in agents:
+        if not c.ready.is_set() and c.popen.poll() is not None:
+            tail = "; ".join(c.lines[-2:])
+            raise ShoalError(f"{c.name} exited with code {c.popen.returncode} while starting: {tail or 'no output'}")
 
 
 def _wait_ready(child: Child, timeout_s: float, stop: threading.Event) -> None:

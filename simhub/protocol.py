@@ -31,6 +31,11 @@ SAFE_STOP = STOP
 ACTION_SOURCES = ("policy", "watchdog")
 MODES = ("lockstep", "realtime")
 HUB_PHASES = ("waiting", "running", "done")
+REJECT_REASONS = (
+    "size", "json", "type", "version", "schema", "cpg", "other-fish", "not-member", "stale", "duplicate", "layout",
+    "formation", "key",
+)  # fmt: skip
+"""Why a message can be refused; each is counted separately (docs/protocol.md says what each means)."""
 
 
 class MessageError(ShoalError):

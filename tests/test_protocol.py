@@ -186,3 +186,17 @@ def test_a_mutated_valid_message_is_either_valid_or_refused(message, field, valu
     except MessageError:
         return
     assert json.loads(decoded.encode()) == data  # accepted only if it is a whole, valid message
+
+
+def test_the_protocol_doc_describes_every_field_and_every_rejection_reason():
+    from pathlib import Path
+
+    from simhub.protocol import REJECT_REASONS
+
+    doc = (Path(__file__).parents[1] / "docs" / "protocol.md").read_text()
+    for name, cls in MESSAGE_TYPES.items():
+        assert f"`{name}`" in doc
+        for field in cls.FIELDS:
+            assert f"| `{field}` |" in doc, f"docs/protocol.md does not describe {name}.{field}"
+    for reason in REJECT_REASONS:
+        assert f"| `{reason}` |" in doc, f"docs/protocol.md does not explain rejection reason {reason!r}"
