@@ -100,7 +100,13 @@ def scene_update_schema() -> dict:
             "id": {"type": "string"},
             "lifetime": _time("duration", signed=True),
             "frame_locked": {"type": "boolean"},
-            "metadata": _array(_object("foxglove.KeyValuePair", "A key and its value", {"key": {"type": "string"}, "value": {"type": "string"}})),
+            "metadata": _array(
+                _object(
+                    "foxglove.KeyValuePair",
+                    "A key and its value",
+                    {"key": {"type": "string"}, "value": {"type": "string"}},
+                )
+            ),
             "arrows": _array(arrow),
             "cubes": _array(other),
             "spheres": _array(other),
@@ -116,7 +122,11 @@ def scene_update_schema() -> dict:
         "Command to remove previously published entities",
         {
             "timestamp": _time("time", signed=False),
-            "type": {"title": "foxglove.SceneEntityDeletionType", "enum": [0, 1], "description": "0 matching id, 1 all"},
+            "type": {
+                "title": "foxglove.SceneEntityDeletionType",
+                "enum": [0, 1],
+                "description": "0 matching id, 1 all",
+            },
             "id": {"type": "string"},
         },
     )
@@ -163,7 +173,10 @@ def scene_update(state: dict, neighbours: dict[int, list[int]] | None = None) ->
     cx, cy = formation["centre_cm"]
     radius = formation["radius_cm"]
     circle = [
-        _point(cx + radius * math.cos(2 * math.pi * k / CIRCLE_SEGMENTS), cy + radius * math.sin(2 * math.pi * k / CIRCLE_SEGMENTS))
+        _point(
+            cx + radius * math.cos(2 * math.pi * k / CIRCLE_SEGMENTS),
+            cy + radius * math.sin(2 * math.pi * k / CIRCLE_SEGMENTS),
+        )
         for k in range(CIRCLE_SEGMENTS)
     ]
     grey = {"r": 0.6, "g": 0.6, "b": 0.6, "a": 1.0}

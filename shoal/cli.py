@@ -274,6 +274,80 @@ def cmd_formation(args: argparse.Namespace) -> int:
     return 0
 
 
+def _meta(items: list[str] | None) -> dict[str, str]:
+    out = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ShoalError(f"--meta expects KEY=VALUE, got {item!r}")
+        out[key] = value
+    return out
+
+
+def cmd_record(args: argparse.Namespace) -> int:
+    """Record every message of the swarm to MCAP until stopped."""
+    from replay.recorder import run_recorder
+    from simhub.transport import client_session
+
+    _log_setup()
+    stop = _stop_event()
+    meta = _meta(args.meta)
+    with client_session(args.connect, "shoal record") as session:
+        summary = run_recorder(session, args.output, args.namespace, args.keys, meta, stop)
+    print(f"recorded {summary['messages']} messages on {summary['channels']} channels to {args.output}", flush=True)
+    return 0
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    """The replay subcommands: info, play, verify, plot, recover."""
+    if args.replay_command == "info":
+        from replay.info import format_info, info
+
+        summary = info(args.file)
+        print(json.dumps(summary) if args.json else format_info(summary))
+        return 0
+    if args.replay_command == "verify":
+        from replay.verify import verify
+
+        verdict = verify(args.file, args.policy)
+        if args.json:
+            print(json.dumps(verdict.to_dict()))
+        else:
+            checked = ", ".join(f"{n} {k}" for k, n in verdict.checked.items())
+            print(f"{'OK' if verdict.ok else 'DIVERGED'}: checked {checked} in {verdict.wall_s:.2f} s")
+            for note in verdict.notes:
+                print(f"note: {note}")
+            if not verdict.ok:
+                print(f"first divergence: {json.dumps(verdict.first_divergence)}")
+        return 0 if verdict.ok else 1
+    if args.replay_command == "plot":
+        from replay.plot import plot_recording
+
+        out = plot_recording(args.file, args.output, args.gif)
+        print(f"plot written to {out['png']}" + (f", animation to {out['gif']}" if out["gif"] else ""))
+        return 0
+    if args.replay_command == "recover":
+        from replay.recover import recover
+
+        kept = recover(args.file, args.output)
+        state = "it was complete" if kept["complete"] else f"stopped at the damage ({kept['stopped_at']})"
+        print(
+            f"kept {kept['messages']} messages on {kept['channels']} channels, {kept['span_s']:.2f} s of recording, "
+            f"in {kept['file']}; {state}"
+        )
+        return 0
+    if args.replay_command == "play":
+        from replay.play import play
+        from simhub.transport import client_session
+
+        stop = _stop_event()
+        with client_session(args.connect, "shoal replay play") as session:
+            out = play(session, args.file, args.rate, args.fast, args.loop, args.keys, args.start, args.end, stop)
+        print(f"published {out['published']} messages in {out['wall_s']:.2f} s ({out['loops']} pass(es))")
+        return 0
+    raise ShoalError("replay needs a subcommand: info, play, verify, plot or recover")
+
+
 def cmd_schema(args: argparse.Namespace) -> int:
     """Print or write the JSON Schema of every message type."""
     from simhub.protocol import all_schemas
@@ -435,6 +509,40 @@ def _add_runtime_parsers(sub) -> None:
     formation.add_argument("--wait", type=float, default=3.0, help="seconds to wait for the hub to apply it")
     connect_options(formation)
     formation.set_defaults(func=cmd_formation)
+
+    record = sub.add_parser("record", help="record every message of the swarm to an MCAP file")
+    record.add_argument("-o", "--output", required=True, help="MCAP file to write")
+    record.add_argument("--keys", nargs="+", help="key expressions to record (default: NAMESPACE/**)")
+    record.add_argument("--meta", action="append", metavar="KEY=VALUE", help="run metadata, e.g. policy=default")
+    connect_options(record)
+    record.set_defaults(func=cmd_record)
+
+    rp = sub.add_parser("replay", help="inspect, play back, verify, plot or recover a recording")
+    rsub = rp.add_subparsers(dest="replay_command", metavar="SUBCOMMAND", parser_class=_Parser)
+    r_info = rsub.add_parser("info", help="duration, channels, fish, seed, mode, formations, error ROWs")
+    r_info.add_argument("file")
+    r_info.add_argument("--json", action="store_true", help="print one JSON object")
+    r_play = rsub.add_parser("play", help="republish into Zenoh with the original timing")
+    r_play.add_argument("file")
+    r_play.add_argument("--rate", type=float, default=1.0, help="speed factor (default 1)")
+    r_play.add_argument("--fast", action="store_true", help="as fast as possible")
+    r_play.add_argument("--loop", action="store_true", help="start again at the end until stopped")
+    r_play.add_argument("--keys", nargs="+", help="only keys matching these expressions")
+    r_play.add_argument("--start", type=float, default=0.0, help="skip the first S seconds")
+    r_play.add_argument("--end", type=float, help="stop S seconds into the recording")
+    connect_options(r_play)
+    r_verify = rsub.add_parser("verify", help="re-run controllers and simulator; report the first divergence")
+    r_verify.add_argument("file")
+    r_verify.add_argument("--policy", help="policy to check the actions with (default: the recorded one)")
+    r_verify.add_argument("--json", action="store_true", help='print {"ok", "checked", "first_divergence"}')
+    r_plot = rsub.add_parser("plot", help="trajectories, circle, slots and errors over time")
+    r_plot.add_argument("file")
+    r_plot.add_argument("-o", "--output", required=True, help="PNG to write")
+    r_plot.add_argument("--gif", help="also write an animation to this GIF")
+    r_recover = rsub.add_parser("recover", help="keep every complete chunk of a damaged recording")
+    r_recover.add_argument("file")
+    r_recover.add_argument("-o", "--output", required=True, help="MCAP file to write")
+    rp.set_defaults(func=cmd_replay)
 
     schema = sub.add_parser("schema", help="the JSON Schema of every message type")
     schema.add_argument("--out", help="write one FILE.schema.json per type into this folder")

@@ -62,8 +62,8 @@ class LaunchSettings:
             raise ShoalError(f"--mode must be one of {', '.join(MODES)}, got {self.mode!r}")
         if self.steps is None and self.duration_s is None:
             raise ShoalError("give --steps T or --duration S: a launch must end")
-        if self.record is not None:
-            raise ShoalError("--record needs the MCAP recorder, which is not built yet (issue: record/replay)")
+        if self.record is not None and Path(self.record).is_dir():
+            raise ShoalError(f"--record must be a file name, got the folder {self.record!r}")
 
 
 def free_endpoint() -> str:
@@ -198,6 +198,17 @@ def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = N
             router = Child("router", ["router", "--listen", endpoint], sink)
             children.append(router)
             _wait_ready(router, 10.0, stop)
+            recorder = None
+            if settings.record:
+                meta = {
+                    "policy": settings.policy, "fish": settings.fish, "mode": settings.mode, "seed": settings.seed,
+                    "radius_cm": settings.radius_cm, "slots": settings.slots, "launched_by": "shoal launch",
+                }  # fmt: skip
+                meta_args = [a for k, v in meta.items() for a in ("--meta", f"{k}={v}")]
+                recorder = Child("recorder", ["record", "-o", settings.record, "--connect", endpoint,
+                                              "--namespace", settings.namespace, *meta_args], sink)  # fmt: skip
+                children.append(recorder)
+                _wait_ready(recorder, 20.0, stop)
             hub_argv = [
                 "hub", "--mode", settings.mode, "--connect", endpoint, "--seed", str(settings.seed),
                 "--min-fish", str(settings.fish), "--radius", str(settings.radius_cm), "--slots", settings.slots,
@@ -236,11 +247,13 @@ def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = N
             interrupted = stop.is_set()
             for c in agents:
                 c.terminate()  # all at once, then wait for each
-            for c in [*agents, *[c for c in children if c.name == "hub"], *[c for c in children if c.name == "router"]]:
+            order = ("hub", "recorder", "router")  # the recorder sees the agents leave and the hub's last state
+            for c in [*agents, *[c for name in order for c in children if c.name == name]]:
                 c.stop()
-        hub_code = children[1].popen.returncode if len(children) > 1 else None
+        hub_child = next((c for c in children if c.name == "hub"), None)
+        hub_code = hub_child.popen.returncode if hub_child else None
         if not summary_path.exists():
-            tail = "\n".join(children[1].lines[-5:]) if len(children) > 1 else ""
+            tail = "\n".join(hub_child.lines[-5:]) if hub_child else ""
             what = "interrupted before the hub finished" if interrupted else f"the hub exited with code {hub_code}"
             raise ShoalError(f"launch failed: {what}" + (f"; its last lines:\n{tail}" if tail else ""))
         summary = json.loads(summary_path.read_text())
@@ -256,7 +269,9 @@ def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = N
         }
         for i, c in enumerate(agents)
     ]
-    summary["cpu_s"] = {c.name: c.cpu_s for c in children if c.name in ("router", "hub")}
+    summary["cpu_s"] = {c.name: c.cpu_s for c in children if c.name in ("router", "hub", "recorder")}
+    if settings.record:
+        summary["record"] = str(Path(settings.record).resolve())
     return summary
 
 

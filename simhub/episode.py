@@ -11,7 +11,7 @@ from simhub.config import ModelConfig, TaskConfig
 from simhub.core import Pool
 from simhub.errors import ShoalError
 from simhub.formation import Formation
-from simhub.metrics import WINDOWS, error_row, near_pairs, window_slice
+from simhub.metrics import WINDOWS, error_row, near_pairs, step_errors, window_slice
 
 
 class Policy(Protocol):
@@ -118,6 +118,32 @@ def run_episodes(
         )
         for e in range(episodes)
     ]
+
+
+def evaluate_poses(
+    formation: Formation,
+    xy_cm: np.ndarray,
+    heading_rad: np.ndarray,
+    actions: np.ndarray,
+    seed: int = 0,
+    task: TaskConfig | None = None,
+) -> EpisodeResult:
+    """An EpisodeResult from true poses (T+1, N, 2) and (T+1, N) under one formation, e.g. from a recording."""
+    pool = Pool(formation.n_fish, formation=formation, task=task)  # for its expected distances and ring order
+    pool._refresh_formation()
+    t = len(xy_cm)
+    ring = None if pool._ring is None else np.broadcast_to(pool._ring, (t, *pool._ring.shape[1:]))
+    err = step_errors(
+        xy_cm,
+        np.broadcast_to(pool.centre_cm, (t, 2)),
+        np.broadcast_to(pool.radius_cm, (t,)),
+        np.broadcast_to(pool.expected_cm, (t, *pool.expected_cm.shape[1:])),
+        ring,
+    )
+    near = near_pairs(err.distances_cm, pool.task.body_width_cm)
+    onsets = np.concatenate([[0], np.sum(near[1:] & ~near[:-1], axis=-1)])
+    poses = np.concatenate([xy_cm, np.asarray(heading_rad)[..., None]], axis=-1)
+    return EpisodeResult(formation, poses, err.tracking_sq_cm2, err.formation_sq_cm2, onsets, np.asarray(actions), seed)
 
 
 def run_episode(policy: Policy, n_fish: int, steps: int, seed: int = 0, **options) -> EpisodeResult:

@@ -32,11 +32,10 @@ from simhub import noise
 from simhub.actions import STOP
 from simhub.config import ModelConfig, TaskConfig
 from simhub.core import _RESET_CHANNELS, Pool
-from simhub.episode import EpisodeResult
+from simhub.episode import EpisodeResult, evaluate_poses
 from simhub.errors import ShoalError, require_choice, require_positive
 from simhub.formation import POOL_CENTRE_CM, Formation, preset_slots
 from simhub.geometry import TWO_PI, wrap_angle
-from simhub.metrics import near_pairs, step_errors
 from simhub.protocol import (
     MODES,
     FishAction,
@@ -253,34 +252,16 @@ class SwarmSim:
             self._record(None)
 
     def segment(self) -> EpisodeResult | None:
-        """The run since the last membership or formation change, as an evaluated episode.
-
-        Errors are computed here for all its states at once (one formation throughout), not per step.
-        """
+        """The run since the last membership or formation change, as an evaluated episode (errors computed here)."""
         if len(self._segment) < 2 or self.pool is None:
             return None
-        pool = self.pool
-        xy = np.stack([s[0] for s in self._segment])
-        heading = np.stack([s[1] for s in self._segment])
-        t = len(xy)
-        ring = None if pool._ring is None else np.broadcast_to(pool._ring, (t, *pool._ring.shape[1:]))
-        err = step_errors(
-            xy,
-            np.broadcast_to(pool.centre_cm, (t, 2)),
-            np.broadcast_to(pool.radius_cm, (t,)),
-            np.broadcast_to(pool.expected_cm, (t, *pool.expected_cm.shape[1:])),
-            ring,
-        )
-        near = near_pairs(err.distances_cm, pool.task.body_width_cm)
-        onsets = np.concatenate([[0], np.sum(near[1:] & ~near[:-1], axis=-1)])
-        return EpisodeResult(
-            pool.formation(0),
-            np.concatenate([xy, heading[..., None]], axis=-1),
-            err.tracking_sq_cm2,
-            err.formation_sq_cm2,
-            onsets,
+        return evaluate_poses(
+            self.pool.formation(0),
+            np.stack([s[0] for s in self._segment]),
+            np.stack([s[1] for s in self._segment]),
             np.asarray([s[2] for s in self._segment[1:]]),
             self.settings.seed,
+            self.settings.task,
         )
 
     def rows(self) -> list[dict]:

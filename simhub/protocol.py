@@ -354,8 +354,25 @@ class HubStatus(Message):
     shoal_version: str
 
 
+@dataclass(frozen=True)
+class LivelinessChange(Message):
+    """A liveliness token appearing or disappearing, as the recorder writes it (tokens carry no payload)."""
+
+    TYPE: ClassVar[str] = "shoal.Liveliness"
+    DESCRIPTION: ClassVar[str] = "Recorder only: a liveliness token under the namespace appeared (alive) or went away."
+    FIELDS: ClassVar[dict[str, dict]] = {
+        "stamp": _STAMP,
+        "key": {"type": "string", "maxLength": 256, "description": "the token's key expression"},
+        "alive": {"type": "boolean", "description": "true when it appeared, false when it went away"},
+    }
+
+    stamp: float
+    key: str
+    alive: bool
+
+
 MESSAGE_TYPES: dict[str, type[Message]] = {
-    m.TYPE: m for m in (FishObservation, FishAction, FormationMessage, SwarmState, HubStatus)
+    m.TYPE: m for m in (FishObservation, FishAction, FormationMessage, SwarmState, HubStatus, LivelinessChange)
 }
 
 

@@ -1,0 +1,209 @@
+"""`shoal record`: every sample under the namespace to MCAP, one channel per key, with its message type's JSON Schema.
+
+log_time is when the recorder received a sample (ns since the Unix epoch), publish_time the
+message's own `stamp`. Chunks are zstd-compressed and closed at least every `flush_s`
+seconds, so a recorder killed mid-run loses at most about that much (`shoal replay
+recover` keeps the rest). Beside the raw channels, each swarm state is also drawn as a
+`foxglove.SceneUpdate` on `/foxglove/scene`. Run metadata goes in MCAP metadata records:
+`shoal.run` at the start (what the recorder was told), `shoal.hub` at the end (the hub's
+last status: seed, mode, dynamics, members).
+
+Zenoh callbacks only append to a deque; this process's main loop does all the writing.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from collections import deque
+from pathlib import Path
+
+import zenoh
+from mcap.writer import CompressionType, Writer
+
+from replay.foxglove import SCENE_UPDATE, scene_update, scene_update_schema
+from simhub.errors import ShoalError
+from simhub.protocol import MESSAGE_TYPES, Keys, LivelinessChange
+
+log = logging.getLogger("shoal.record")
+
+SCENE_TOPIC = "/foxglove/scene"
+PROFILE = "shoal"
+"""The MCAP profile: JSON messages whose schemas are the shoal protocol's (docs/protocol.md)."""
+RUN_METADATA = "shoal.run"
+HUB_METADATA = "shoal.hub"
+FLUSH_S = 1.0
+CHUNK_BYTES = 4 << 20
+QUIET_S = 0.2
+"""On stop, the recorder keeps writing until no sample has arrived for this long."""
+_TYPE_PREFIX = b'{"type":"'
+_STAMP_FIELD = b'"stamp":'
+
+
+def message_type(payload: bytes) -> str | None:
+    """The "type" of a JSON message, read without parsing when it comes first (as shoal writes it)."""
+    if payload.startswith(_TYPE_PREFIX):
+        end = payload.find(b'"', len(_TYPE_PREFIX))
+        if end > 0:
+            return payload[len(_TYPE_PREFIX) : end].decode("ascii", "replace")
+    try:
+        data = json.loads(payload)
+    except (ValueError, UnicodeDecodeError, RecursionError):
+        return None
+    kind = data.get("type") if isinstance(data, dict) else None
+    return kind if isinstance(kind, str) else None
+
+
+def message_stamp_ns(payload: bytes) -> int | None:
+    """The message's own "stamp" (s) as ns, found without parsing the whole payload; None if it has none."""
+    at = payload.find(_STAMP_FIELD)
+    if at < 0:
+        return None
+    start = at + len(_STAMP_FIELD)
+    end = start
+    while end < len(payload) and payload[end] in b"0123456789.eE+-":
+        end += 1
+    try:
+        stamp = float(payload[start:end])
+    except ValueError:
+        return None
+    return int(stamp * 1e9) if 0 <= stamp < 1e11 else None
+
+
+class Recorder:
+    """Writes samples handed over by Zenoh callbacks to one MCAP file."""
+
+    def __init__(self, path: str | Path, meta: dict[str, str] | None = None, flush_s: float = FLUSH_S) -> None:
+        self.path = Path(path)
+        if self.path.is_dir():
+            raise ShoalError(f"record output {str(self.path)!r} is a folder: give a file name, e.g. run.mcap")
+        self.flush_s = flush_s
+        self.meta = {k: str(v) for k, v in (meta or {}).items()}
+        self.pending: deque[tuple[str, bytes, int]] = deque()
+        self.counts: dict[str, int] = {}
+        self.written = 0
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[tuple[str, str | None], int] = {}
+        self._last_obs: dict[str, bytes] = {}
+        self._last_status: bytes | None = None
+        self._stream = open(self.path, "wb")  # noqa: SIM115 - closed in finish()
+        self._writer = Writer(self._stream, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
+        self._writer.start(profile=PROFILE, library="shoal")
+        self._writer.add_metadata(RUN_METADATA, {"started": f"{time.time():.6f}", **self.meta})
+        self._last_flush = time.monotonic()
+
+    # handed over by callbacks: no zenoh, no I/O
+    def on_sample(self, sample) -> None:
+        """Zenoh callback: queue the sample with its receive time."""
+        self.pending.append((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
+
+    def on_liveliness(self, sample) -> None:
+        """Zenoh callback for tokens: queue a shoal.Liveliness message on the token's key."""
+        key = str(sample.key_expr)
+        alive = sample.kind == zenoh.SampleKind.PUT
+        now = time.time()
+        self.pending.append((key, LivelinessChange(now, key, alive).encode(), int(now * 1e9)))
+
+    # the writing side
+    def _schema_id(self, kind: str | None) -> int:
+        if kind is None or kind not in MESSAGE_TYPES and kind != SCENE_UPDATE:
+            return 0  # no schema: MCAP's "schemaless" channel
+        if kind not in self._schemas:
+            schema = scene_update_schema() if kind == SCENE_UPDATE else MESSAGE_TYPES[kind].json_schema()
+            self._schemas[kind] = self._writer.register_schema(kind, "jsonschema", json.dumps(schema).encode())
+        return self._schemas[kind]
+
+    def _channel_id(self, topic: str, kind: str | None) -> int:
+        key = (topic, kind if kind in MESSAGE_TYPES or kind == SCENE_UPDATE else None)
+        channel = self._channels.get(key)
+        if channel is None:
+            channel = self._writer.register_channel(topic, "json", self._schema_id(key[1]))
+            self._channels[key] = channel
+        return channel
+
+    def write(self, topic: str, payload: bytes, log_time_ns: int) -> None:
+        """Write one sample; a swarm state also gets its Foxglove scene."""
+        kind = message_type(payload)
+        publish = message_stamp_ns(payload) or log_time_ns
+        self._writer.add_message(self._channel_id(topic, kind), log_time_ns, payload, publish)
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+        self.written += 1
+        if kind == "shoal.FishObservation":
+            self._last_obs[topic] = payload
+        elif kind == "shoal.HubStatus":
+            self._last_status = payload
+        elif kind == "shoal.SwarmState":
+            self._write_scene(payload, log_time_ns, publish)
+
+    def _write_scene(self, payload: bytes, log_time_ns: int, publish_ns: int) -> None:
+        try:
+            state = json.loads(payload)
+            neighbours = {}
+            for raw in self._last_obs.values():
+                obs = json.loads(raw)
+                neighbours[obs["fish"]] = obs["neighbours"]
+            scene = scene_update(state, neighbours)
+        except (ValueError, KeyError, TypeError):
+            return  # a malformed state is recorded raw; it just gets no drawing
+        data = json.dumps(scene, separators=(",", ":")).encode()
+        self._writer.add_message(self._channel_id(SCENE_TOPIC, SCENE_UPDATE), log_time_ns, data, publish_ns)
+
+    def drain(self) -> int:
+        """Write everything queued so far; flush a chunk if the last flush is flush_s old. Returns how many."""
+        n = 0
+        pending = self.pending
+        while pending:
+            self.write(*pending.popleft())
+            n += 1
+        if time.monotonic() - self._last_flush >= self.flush_s:
+            self._writer.flush()
+            self._last_flush = time.monotonic()
+        return n
+
+    def finish(self) -> dict:
+        """Write what is left, the hub metadata and the summary; close the file. Returns the counts."""
+        self.drain()
+        if self._last_status is not None:
+            try:
+                status = json.loads(self._last_status)
+                self._writer.add_metadata(HUB_METADATA, {k: json.dumps(v) for k, v in status.items()})
+            except ValueError:
+                pass
+        self._writer.finish()
+        self._stream.close()
+        return {"messages": self.written, "channels": len(self._channels), "by_key": dict(self.counts)}
+
+
+def run_recorder(
+    session,
+    path: str | Path,
+    namespace: str = "shoal",
+    keys: list[str] | None = None,
+    meta: dict[str, str] | None = None,
+    stop: threading.Event | None = None,
+) -> dict:
+    """Record until `stop` is set; returns message counts."""
+    stop = stop or threading.Event()
+    ns = Keys(namespace)
+    recorder = Recorder(path, {"namespace": namespace, "keys": json.dumps(keys or [ns.everything]), **(meta or {})})
+    subscribers = [session.declare_subscriber(k, recorder.on_sample) for k in (keys or [ns.everything])]
+    subscribers.append(session.liveliness().declare_subscriber(ns.everything, recorder.on_liveliness, history=True))
+    log.info("recording %s to %s", ", ".join(keys or [ns.everything]), path)
+    print("recorder ready", flush=True)
+    try:
+        while not stop.is_set():
+            if not recorder.drain():
+                stop.wait(0.005)
+        quiet_since = time.monotonic()  # stopping: keep what is still on its way until the wire is quiet
+        while time.monotonic() - quiet_since < QUIET_S:
+            if recorder.drain():
+                quiet_since = time.monotonic()
+            time.sleep(0.005)
+    finally:
+        for s in subscribers:
+            s.undeclare()
+        summary = recorder.finish()
+    log.info("recorded %d messages on %d channels to %s", summary["messages"], summary["channels"], path)
+    return summary
