@@ -7,11 +7,14 @@ the pool frame is called "pool" (x right, y up, z out of the water), origin at t
 
 from __future__ import annotations
 
+import json
 import math
 
 SCENE_UPDATE = "foxglove.SceneUpdate"
 FRAME_ID = "pool"
 CIRCLE_SEGMENTS = 72
+ARROW_CM = 10.0
+"""A fish is drawn as an arrow one body width long (shaft 6 cm, head 4 cm), centred on its pose."""
 
 _NUMBER = {"type": "number"}
 
@@ -164,20 +167,13 @@ def _line(kind: int, points: list[dict], color: dict, thickness_m: float) -> dic
     }
 
 
-def scene_update(state: dict, neighbours: dict[int, list[int]] | None = None) -> dict:
-    """The SceneUpdate drawing one SwarmState (a decoded dict); `neighbours` maps fish id -> its two neighbours."""
-    stamp = state["stamp"]
-    sec = int(stamp)
-    timestamp = {"sec": sec, "nsec": min(int(round((stamp - sec) * 1e9)), 999_999_999)}
-    formation = state["formation"]
+def formation_lines(formation: dict) -> list[dict]:
+    """The target circle (a line loop) and a small cross at each slot."""
     cx, cy = formation["centre_cm"]
     radius = formation["radius_cm"]
+    step = 2 * math.pi / CIRCLE_SEGMENTS
     circle = [
-        _point(
-            cx + radius * math.cos(2 * math.pi * k / CIRCLE_SEGMENTS),
-            cy + radius * math.sin(2 * math.pi * k / CIRCLE_SEGMENTS),
-        )
-        for k in range(CIRCLE_SEGMENTS)
+        _point(cx + radius * math.cos(step * k), cy + radius * math.sin(step * k)) for k in range(CIRCLE_SEGMENTS)
     ]
     grey = {"r": 0.6, "g": 0.6, "b": 0.6, "a": 1.0}
     lines = [_line(1, circle, grey, 0.005)]
@@ -187,6 +183,20 @@ def scene_update(state: dict, neighbours: dict[int, list[int]] | None = None) ->
         slots += [_point(sx - 3, sy), _point(sx + 3, sy), _point(sx, sy - 3), _point(sx, sy + 3)]
     if slots:
         lines.append(_line(2, slots, grey, 0.004))
+    return lines
+
+
+def scene_update(
+    state: dict, neighbours: dict[int, list[int]] | None = None, static_lines: list[dict] | None = None
+) -> dict:
+    """The SceneUpdate drawing one SwarmState (a decoded dict); `neighbours` maps fish id -> its two neighbours.
+
+    `static_lines` are the formation's lines if the caller has them already (they change only with it).
+    """
+    stamp = state["stamp"]
+    sec = int(stamp)
+    timestamp = {"sec": sec, "nsec": min(int(round((stamp - sec) * 1e9)), 999_999_999)}
+    lines = list(static_lines) if static_lines is not None else formation_lines(state["formation"])
     where = {f: xy for f, xy in zip(state["fish"], state["xy_cm"], strict=True)}
     if neighbours:
         links = []
@@ -199,10 +209,11 @@ def scene_update(state: dict, neighbours: dict[int, list[int]] | None = None) ->
     arrows = []
     for i, (f, (x, y), heading) in enumerate(zip(state["fish"], state["xy_cm"], state["heading_rad"], strict=True)):
         half = 0.5 * heading
+        tail_x, tail_y = x - ARROW_CM / 2 * math.cos(heading), y - ARROW_CM / 2 * math.sin(heading)
         arrows.append(
             {
                 "pose": {
-                    "position": _point(x, y, 0.02),
+                    "position": _point(tail_x, tail_y, 0.02),
                     "orientation": {"x": 0.0, "y": 0.0, "z": math.sin(half), "w": math.cos(half)},
                 },
                 "shaft_length": 0.06,
@@ -229,3 +240,22 @@ def scene_update(state: dict, neighbours: dict[int, list[int]] | None = None) ->
         "models": [],
     }
     return {"deletions": [], "entities": [entity]}
+
+
+class SceneEncoder:
+    """Encodes scenes for a stream of states; the formation's lines are serialised once per formation."""
+
+    _SLOT = "@static-lines@"
+
+    def __init__(self) -> None:
+        self._formation: dict | None = None
+        self._static_json = ""
+
+    def encode(self, state: dict, neighbours: dict[int, list[int]] | None = None) -> bytes:
+        """The SceneUpdate of `state` as compact JSON bytes (the same JSON as `scene_update`)."""
+        if state["formation"] != self._formation:
+            self._formation = state["formation"]
+            self._static_json = json.dumps(formation_lines(self._formation), separators=(",", ":"))[1:-1]
+        scene = scene_update(state, neighbours, [self._SLOT])  # a marker where the static lines go
+        text = json.dumps(scene, separators=(",", ":"))
+        return text.replace(f'"{self._SLOT}"', self._static_json, 1).encode()

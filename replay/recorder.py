@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import logging
+import re
 import threading
 import time
 from collections import deque
@@ -23,7 +24,7 @@ from pathlib import Path
 import zenoh
 from mcap.writer import CompressionType, Writer
 
-from replay.foxglove import SCENE_UPDATE, scene_update, scene_update_schema
+from replay.foxglove import SCENE_UPDATE, SceneEncoder, scene_update_schema
 from simhub.errors import ShoalError
 from simhub.protocol import MESSAGE_TYPES, Keys, LivelinessChange
 
@@ -39,7 +40,8 @@ CHUNK_BYTES = 4 << 20
 QUIET_S = 0.2
 """On stop, the recorder keeps writing until no sample has arrived for this long."""
 _TYPE_PREFIX = b'{"type":"'
-_STAMP_FIELD = b'"stamp":'
+_STAMP = re.compile(rb'"stamp":([-+0-9.eE]{1,32})')
+_NEIGHBOURS = re.compile(rb'"fish":(\d+).*"neighbours":\[(\d+),(\d+)\]')
 
 
 def message_type(payload: bytes) -> str | None:
@@ -58,15 +60,11 @@ def message_type(payload: bytes) -> str | None:
 
 def message_stamp_ns(payload: bytes) -> int | None:
     """The message's own "stamp" (s) as ns, found without parsing the whole payload; None if it has none."""
-    at = payload.find(_STAMP_FIELD)
-    if at < 0:
+    found = _STAMP.search(payload)
+    if found is None:
         return None
-    start = at + len(_STAMP_FIELD)
-    end = start
-    while end < len(payload) and payload[end] in b"0123456789.eE+-":
-        end += 1
     try:
-        stamp = float(payload[start:end])
+        stamp = float(found.group(1))
     except ValueError:
         return None
     return int(stamp * 1e9) if 0 <= stamp < 1e11 else None
@@ -86,7 +84,8 @@ class Recorder:
         self.written = 0
         self._schemas: dict[str, int] = {}
         self._channels: dict[tuple[str, str | None], int] = {}
-        self._last_obs: dict[str, bytes] = {}
+        self._neighbours: dict[int, list[int]] = {}
+        self._scenes = SceneEncoder()
         self._last_status: bytes | None = None
         self._stream = open(self.path, "wb")  # noqa: SIM115 - closed in finish()
         self._writer = Writer(self._stream, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
@@ -131,7 +130,9 @@ class Recorder:
         self.counts[topic] = self.counts.get(topic, 0) + 1
         self.written += 1
         if kind == "shoal.FishObservation":
-            self._last_obs[topic] = payload
+            found = _NEIGHBOURS.search(payload)
+            if found is not None:
+                self._neighbours[int(found.group(1))] = [int(found.group(2)), int(found.group(3))]
         elif kind == "shoal.HubStatus":
             self._last_status = payload
         elif kind == "shoal.SwarmState":
@@ -139,15 +140,9 @@ class Recorder:
 
     def _write_scene(self, payload: bytes, log_time_ns: int, publish_ns: int) -> None:
         try:
-            state = json.loads(payload)
-            neighbours = {}
-            for raw in self._last_obs.values():
-                obs = json.loads(raw)
-                neighbours[obs["fish"]] = obs["neighbours"]
-            scene = scene_update(state, neighbours)
-        except (ValueError, KeyError, TypeError):
+            data = self._scenes.encode(json.loads(payload), self._neighbours)
+        except (ValueError, KeyError, TypeError, AttributeError):
             return  # a malformed state is recorded raw; it just gets no drawing
-        data = json.dumps(scene, separators=(",", ":")).encode()
         self._writer.add_message(self._channel_id(SCENE_TOPIC, SCENE_UPDATE), log_time_ns, data, publish_ns)
 
     def drain(self) -> int:
