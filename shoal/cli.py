@@ -13,6 +13,7 @@ from shoal import __version__
 from simhub.errors import ShoalError
 
 DEMO_PLOT = "shoal-demo.png"
+DEMO_RECORDING = "shoal-demo.mcap"
 
 
 class _Parser(argparse.ArgumentParser):
@@ -253,13 +254,19 @@ def cmd_demo(args: argparse.Namespace) -> int:
         f"shoal demo: router, hub and {args.fish} agent processes (policy {args.policy!r}) over Zenoh on loopback, "
         f"{args.steps} lockstep steps; same as\n"
         f"  shoal launch --fish {args.fish} --policy {args.policy} --steps {args.steps} --seed {args.seed} "
-        f"--radius {args.radius} --plot {args.plot}",
+        f"--radius {args.radius} --plot {args.plot} --record {args.record}",
         flush=True,
     )
-    args.mode, args.duration, args.listen, args.record, args.slots = "lockstep", None, None, None, "equal"
+    args.mode, args.duration, args.listen, args.slots = "lockstep", None, None, "equal"
     args.hz, args.deadline, args.watchdog, args.json = 25.0, 1.0, 1.0, False
+    if Path(args.record).exists():
+        Path(args.record).unlink()  # the demo's own output from a previous run
     cmd_launch(args)
     print(f"plot written to {Path(args.plot).resolve()}")
+    print(
+        f"recording written to {Path(args.record).resolve()}: `shoal replay info {args.record}`, "
+        f"`shoal replay verify {args.record}`, or open it in Foxglove (README: Looking at a run in Foxglove)"
+    )
     return 0
 
 
@@ -564,6 +571,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     demo.add_argument("--radius", type=float, default=80.0, help="R_C in cm (default 80)")
     demo.add_argument("--plot", default=DEMO_PLOT, help=f"PNG of the run (default {DEMO_PLOT})")
+    demo.add_argument("--record", default=DEMO_RECORDING, help=f"MCAP recording (default {DEMO_RECORDING})")
     demo.set_defaults(func=cmd_demo)
     _add_runtime_parsers(sub)
 

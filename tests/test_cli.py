@@ -54,6 +54,9 @@ def test_demo_runs_the_main_job_and_says_what_it_is(tmp_path):
     assert str(tmp_path / "shoal-demo.png") in out.stdout
     assert (tmp_path / "shoal-demo.png").stat().st_size > 10_000
     assert "agent 3 |" in out.stderr  # each process's log, prefixed
+    assert (tmp_path / "shoal-demo.mcap").stat().st_size > 100_000
+    check = shoal("replay", "verify", "shoal-demo.mcap", "--json", cwd=tmp_path)
+    assert check.returncode == 0 and json.loads(check.stdout)["checked"]["states"] == 1501
 
 
 @pytest.mark.parametrize(
