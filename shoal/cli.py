@@ -152,6 +152,7 @@ def cmd_router(args: argparse.Namespace) -> int:
 def cmd_hub(args: argparse.Namespace) -> int:
     """Run the simulated pool over Zenoh."""
     from simhub import ModelConfig
+    from simhub.camera import CameraConfig
     from simhub.hub import HubSettings, run_hub
     from simhub.transport import client_session
 
@@ -171,6 +172,13 @@ def cmd_hub(args: argparse.Namespace) -> int:
         slots=args.slots,
         model=ModelConfig(dynamics=args.dynamics),
         namespace=args.namespace,
+        output=args.output,
+        camera=CameraConfig(
+            heading_noise_std_rad=args.heading_noise,
+            heading_missing_rate=args.heading_missing_rate,
+            miss_rate=args.miss_rate,
+            false_positive_rate=args.false_positive_rate,
+        ),
     )
     with client_session(args.connect, "shoal hub") as session:
         print("hub ready", flush=True)
@@ -203,6 +211,40 @@ def cmd_agent(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_tracker(args: argparse.Namespace) -> int:
+    """The tracker: camera detections to each fish's observations (live over Zenoh, or from a file)."""
+    from tracker.node import TrackerNode, read_detections, read_start_file, run_tracker
+    from tracker.tracker import TrackerConfig
+
+    _log_setup()
+    only = None
+    if args.fish:
+        try:
+            only = {int(v) for v in args.fish.split(",")}
+        except ValueError:
+            raise ShoalError(f"--fish expects comma-separated fish ids, got {args.fish!r}") from None
+    node = TrackerNode(TrackerConfig(coast_limit=args.coast_limit), only=only)
+    if args.detections:
+        if not args.start:
+            raise ShoalError("tracking a detections file needs the start poses: --start FILE (docs/tracker.md)")
+        node.start(read_start_file(args.start))
+        out = open(args.output, "w") if args.output else sys.stdout  # noqa: SIM115
+        for frame in read_detections(args.detections):
+            tracked, _ = node.on_frame(frame)
+            out.write(tracked.encode().decode() + "\n")
+        if args.output:
+            out.close()
+            print(f"{len(node.frame_s)} frames tracked; poses written to {args.output}", file=sys.stderr)
+        return 0
+    stop = _stop_event()
+    from simhub.transport import client_session
+
+    with client_session(args.connect, "shoal tracker") as session:
+        counts = run_tracker(session, node, args.namespace, args.fish_from == "liveliness", args.start, stop)
+    print(f"tracker stopped: {json.dumps(counts)}", flush=True)
+    return 0
+
+
 def cmd_launch(args: argparse.Namespace) -> int:
     """Router, hub and one agent process per fish; a summary at the end."""
     from shoal.launch import LaunchSettings, launch
@@ -222,7 +264,11 @@ def cmd_launch(args: argparse.Namespace) -> int:
         deadline_s=args.deadline,
         watchdog_s=args.watchdog,
         plot=args.plot,
-    )
+        source=args.source,
+        hub_args=[
+            "--miss-rate", str(args.miss_rate), "--false-positive-rate", str(args.false_positive_rate),
+        ] if args.source == "tracker" else [],
+    )  # fmt: skip
     summary = launch(settings)
     if args.json:
         print(json.dumps(summary))
@@ -478,6 +524,12 @@ def _add_runtime_parsers(sub) -> None:
     hub.add_argument("--radius", type=float, default=80.0, help="R_C in cm (default 80)")
     hub.add_argument("--slots", type=_slots, default="equal", help="starting formation, as for `shoal sim`")
     hub.add_argument("--dynamics", choices=("table", "cpg"), default="table", help="fish model dynamics")
+    hub.add_argument("--output", choices=("observations", "detections"), default="observations",
+                     help="publish each fish's observation (default), or camera frames for a tracker")  # fmt: skip
+    hub.add_argument("--miss-rate", type=float, default=0.05, help="camera: probability a fish is not detected")
+    hub.add_argument("--false-positive-rate", type=float, default=0.01, help="camera: clutter per fish per frame")
+    hub.add_argument("--heading-noise", type=float, default=0.1, help="camera: heading error std, rad")
+    hub.add_argument("--heading-missing-rate", type=float, default=0.0, help="camera: detections without heading")
     hub.add_argument("--summary", help="write the run summary (JSON) to this file")
     hub.add_argument("--plot", help="PNG of the run since the last membership or formation change")
     hub.add_argument("--json", action="store_true", help="print the summary as one JSON object")
@@ -506,6 +558,10 @@ def _add_runtime_parsers(sub) -> None:
     launch.add_argument("--deadline", type=float, default=1.0, help="lockstep action deadline in s (default 1)")
     launch.add_argument("--watchdog", type=float, default=1.0, help="agent watchdog in s (default 1)")
     launch.add_argument("--plot", help="PNG of the run")
+    launch.add_argument("--source", choices=("hub", "tracker"), default="hub",
+                        help="observations from the hub (default) or from the tracker fed by the simulated camera")  # fmt: skip
+    launch.add_argument("--miss-rate", type=float, default=0.05, help="with --source tracker: missed detections")
+    launch.add_argument("--false-positive-rate", type=float, default=0.01, help="with --source tracker: clutter")
     launch.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     launch.set_defaults(func=cmd_launch)
 
@@ -516,6 +572,16 @@ def _add_runtime_parsers(sub) -> None:
     formation.add_argument("--wait", type=float, default=3.0, help="seconds to wait for the hub to apply it")
     connect_options(formation)
     formation.set_defaults(func=cmd_formation)
+
+    trk = sub.add_parser("tracker", help="Kalman-filtered tracker: camera detections to each fish's observations")
+    trk.add_argument("--fish", help="only these fish ids, comma-separated (default: every fish with a start pose)")
+    trk.add_argument("--fish-from", choices=("liveliness",), help="only fish whose controller is alive")
+    trk.add_argument("--start", help="start poses, JSON {fish, xy_cm, heading_rad} (default: from the hub)")
+    trk.add_argument("--coast-limit", type=int, default=25, help="frames without detection before lost (default 25)")
+    trk.add_argument("--detections", help="track a file of frames (JSON lines or CSV) instead of the camera")
+    trk.add_argument("-o", "--output", help="with --detections: write the poses here (JSON lines)")
+    connect_options(trk)
+    trk.set_defaults(func=cmd_tracker)
 
     record = sub.add_parser("record", help="record every message of the swarm to an MCAP file")
     record.add_argument("-o", "--output", required=True, help="MCAP file to write")

@@ -52,6 +52,8 @@ class LaunchSettings:
     namespace: str = "shoal"
     start_timeout_s: float = 60.0
     plot: str | None = None
+    source: str = "hub"
+    """'hub': the hub observes; 'tracker': the hub publishes camera frames and a tracker process observes."""
     hub_args: list[str] = field(default_factory=list)
     """Extra `shoal hub` options (e.g. --dynamics cpg)."""
 
@@ -219,6 +221,11 @@ def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = N
                 *(["--plot", settings.plot] if settings.plot else []),
                 *settings.hub_args,
             ]  # fmt: skip
+            if settings.source == "tracker":
+                hub_argv += ["--output", "detections"]
+                tracker = Child("tracker", ["tracker", "--connect", endpoint, "--namespace", settings.namespace], sink)
+                children.append(tracker)
+                _wait_ready(tracker, 20.0, stop)
             hub = Child("hub", hub_argv, sink)
             children.append(hub)
             for i in range(settings.fish):
@@ -247,7 +254,12 @@ def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = N
             interrupted = stop.is_set()
             for c in agents:
                 c.terminate()  # all at once, then wait for each
-            order = ("hub", "recorder", "router")  # the recorder sees the agents leave and the hub's last state
+            order = (
+                "hub",
+                "tracker",
+                "recorder",
+                "router",
+            )  # the recorder sees the agents leave and the hub's last state
             for c in [*agents, *[c for name in order for c in children if c.name == name]]:
                 c.stop()
         hub_child = next((c for c in children if c.name == "hub"), None)
@@ -269,7 +281,7 @@ def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = N
         }
         for i, c in enumerate(agents)
     ]
-    summary["cpu_s"] = {c.name: c.cpu_s for c in children if c.name in ("router", "hub", "recorder")}
+    summary["cpu_s"] = {c.name: c.cpu_s for c in children if c.name in ("router", "hub", "recorder", "tracker")}
     if settings.record:
         summary["record"] = str(Path(settings.record).resolve())
     return summary

@@ -280,6 +280,13 @@ class Pool:
         self.observed_heading_rad = wrap_angle(self.heading_rad + m.obs_heading_noise_std_rad * n_heading)
         self.obs, self.neighbours = self._observe_poses(self.observed_xy_cm, self.observed_heading_rad)
 
+    def observe_poses(self, xy_cm: np.ndarray, heading_rad: np.ndarray):
+        """The observation (values, neighbours) of the formation in force from given poses (B, N, 2), (B, N).
+
+        The tracker calls this with its filtered poses: one observation code for sim and pool.
+        """
+        return self._observe_poses(xy_cm, heading_rad)
+
     def _observe_poses(self, xy_cm: np.ndarray, heading_rad: np.ndarray):
         """The observation of the formation in force from the given poses."""
         return observe(

@@ -30,6 +30,7 @@ import numpy as np
 
 from simhub import noise
 from simhub.actions import STOP
+from simhub.camera import CameraConfig, TrackingScore, camera_frame
 from simhub.config import ModelConfig, TaskConfig
 from simhub.core import _RESET_CHANNELS, Pool
 from simhub.episode import EpisodeResult, evaluate_poses
@@ -38,18 +39,23 @@ from simhub.formation import POOL_CENTRE_CM, Formation, preset_slots
 from simhub.geometry import TWO_PI, wrap_angle
 from simhub.protocol import (
     MODES,
+    CameraFrame,
     FishAction,
     FishObservation,
     FormationMessage,
     HubStatus,
     Keys,
     MessageError,
+    StartPoses,
     SwarmState,
+    TrackedPoses,
     check_action_cpg,
 )
 from simhub.transport import RejectLog
 
 log = logging.getLogger("shoal.hub")
+
+OUTPUTS = ("observations", "detections")
 
 
 @dataclass(frozen=True)
@@ -83,9 +89,13 @@ class HubSettings:
     model: ModelConfig = field(default_factory=ModelConfig)
     task: TaskConfig = field(default_factory=TaskConfig)
     namespace: str = "shoal"
+    output: str = "observations"
+    """'observations': each fish's observation; 'detections': camera frames for a tracker (simhub.camera)."""
+    camera: CameraConfig = field(default_factory=CameraConfig)
 
     def __post_init__(self) -> None:
         require_choice("mode", self.mode, MODES)
+        require_choice("output", self.output, OUTPUTS)
         require_positive("hz", self.hz)
         require_positive("deadline_s", self.deadline_s)
         require_positive("radius_cm", self.radius_cm)
@@ -208,6 +218,24 @@ class SwarmSim:
             FishObservation(f, self.step, stamp, 1, values[i], [ids[j] for j in neighbours[i]])
             for i, f in enumerate(ids)
         ]
+
+    def camera(self, stamp: float) -> tuple[CameraFrame, list[int | None]]:
+        """The simulated camera's frame of the current step, and which fish each detection shows."""
+        assert self.pool is not None
+        detections, truth = camera_frame(
+            self.settings.seed, 0, self.step, np.asarray(self.members), self.pool.xy_cm[0], self.pool.heading_rad[0],
+            self.settings.camera, self.settings.model,
+        )  # fmt: skip
+        return CameraFrame(self.step, stamp, detections), truth
+
+    def start_poses(self, stamp: float, fish: list[int] | None = None) -> StartPoses:
+        """The current true poses of `fish` (default: all), as known start poses for a tracker."""
+        assert self.pool is not None
+        index = [self.members.index(f) for f in (fish if fish is not None else self.members)]
+        return StartPoses(
+            self.step, stamp, [self.members[i] for i in index], self.pool.xy_cm[0, index].tolist(),
+            self.pool.heading_rad[0, index].tolist(),
+        )  # fmt: skip
 
     def state(self, stamp: float, actions: list[int] | None, late: list[int]) -> SwarmState:
         """The swarm state of the current step with the actions applied at it (None after the last step)."""
@@ -384,6 +412,13 @@ def run_hub(
         session.declare_subscriber(keys.formation, inbox.on_formation, allowed_origin=zenoh.Locality.REMOTE),
         session.liveliness().declare_subscriber(keys.alive("*"), inbox.on_alive, history=True),
     ]
+    detections = settings.output == "detections"
+    camera_pub = session.declare_publisher(keys.detections, express=True, congestion_control=block)
+    start_pub = session.declare_publisher(keys.start_poses, congestion_control=block)
+    score = TrackingScore()
+    tracked: queue.SimpleQueue = queue.SimpleQueue()
+    if detections:
+        subscribers.append(session.declare_subscriber(keys.tracked_poses, lambda s: tracked.put(s.payload.to_bytes())))
     step_s: list[float] = []
     late_steps = 0
     missing_actions = 0
@@ -404,18 +439,50 @@ def run_hub(
 
     observed_step = -1
 
+    truths: dict[int, tuple[dict, dict]] = {}
+
     def publish_observations() -> None:
         nonlocal observed_step
         observed_step = sim.step
+        if detections:  # the tracker makes the observations from these
+            frame, truth = sim.camera(time.time())
+            camera_pub.put(frame.encode())
+            assert sim.pool is not None
+            true_xy = {f: sim.pool.xy_cm[0, i].copy() for i, f in enumerate(sim.members)}
+            true_heading = {f: float(sim.pool.heading_rad[0, i]) for i, f in enumerate(sim.members)}
+            score.add_raw(frame.detections, truth, true_xy)
+            truths[sim.step] = (true_xy, true_heading)
+            return
         for msg in sim.observations(time.time()):
             publishers[msg.fish].put(msg.encode())
+
+    def score_tracker() -> None:
+        """Score the tracker's poses that have arrived against the truth of their frames."""
+        while True:
+            try:
+                poses = TrackedPoses.decode(tracked.get_nowait())
+            except queue.Empty:
+                return
+            except MessageError as e:
+                rejects.reject(keys.tracked_poses, e.reason, str(e))
+                continue
+            truth = truths.pop(poses.frame, None)
+            if truth is not None:
+                score.add_poses(poses.to_dict(), *truth)
+            for old in [k for k in truths if k < poses.frame - 50]:
+                truths.pop(old)
 
     def take_changes() -> None:
         """Apply membership and formation changes at a step boundary."""
         with inbox.lock:
             alive = sorted(inbox.alive)
+        before = set(sim.members)
         if sim.set_members(alive):
             log.info("fish in the pool at step %d: %s", sim.step, alive)
+            if sim.pool is not None:
+                entering = sim.members if sim.step == 0 else [f for f in sim.members if f not in before]
+                if entering:
+                    start_pub.put(sim.start_poses(time.time(), entering).encode())
             for f in alive:
                 if f not in publishers:
                     publishers[f] = session.declare_publisher(keys.obs(f), express=True, congestion_control=block)
@@ -446,6 +513,9 @@ def run_hub(
                 break
             if time.monotonic() - last_status > 1.0:
                 publish_status()
+                publish_formation()  # for processes that came late (a tracker needs it)
+                if sim.pool is not None and detections and sim.step == 0:
+                    start_pub.put(sim.start_poses(time.time()).encode())
             take_changes()
             if phase == "waiting":
                 if len(sim.members) < settings.min_fish:
@@ -511,6 +581,8 @@ def run_hub(
             if not lockstep:
                 publish_observations()
             step_s.append(time.perf_counter() - t0)
+            if detections:
+                score_tracker()
         if sim.pool is not None:
             state_pub.put(sim.state(time.time(), None, []).encode())
         phase = "done"
@@ -535,6 +607,10 @@ def run_hub(
         "watchdog_actions": inbox.watchdog_actions,
         "rejected": rejects.counts(),
     }
+    if detections:
+        time.sleep(0.05)
+        score_tracker()
+        summary["tracking"] = score.summary()
     log.info("done after %d steps", sim.step)
     return summary, sim.segment()
 

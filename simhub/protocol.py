@@ -86,6 +86,21 @@ class Keys:
         return f"{self.namespace}/hub/status"
 
     @property
+    def detections(self) -> str:
+        """Overhead camera (or its simulation) to tracker: the unlabelled detections of one frame."""
+        return f"{self.namespace}/camera/detections"
+
+    @property
+    def start_poses(self) -> str:
+        """Known poses of fish entering the pool (the tracker's start-up)."""
+        return f"{self.namespace}/hub/start"
+
+    @property
+    def tracked_poses(self) -> str:
+        """Tracker to all: every tracked fish's filtered pose of one frame."""
+        return f"{self.namespace}/tracker/poses"
+
+    @property
     def everything(self) -> str:
         """Every key of the swarm."""
         return f"{self.namespace}/**"
@@ -371,9 +386,100 @@ class LivelinessChange(Message):
     alive: bool
 
 
-MESSAGE_TYPES: dict[str, type[Message]] = {
-    m.TYPE: m for m in (FishObservation, FishAction, FormationMessage, SwarmState, HubStatus, LivelinessChange)
+_DETECTION = {
+    "type": "object",
+    "properties": {
+        "x_cm": _COORD,
+        "y_cm": _COORD,
+        "heading_rad": {"type": ["number", "null"], "minimum": -1e3, "maximum": 1e3, "description": "rad, or null"},
+        "confidence": _number("detector confidence", minimum=0, maximum=1),
+    },
+    "required": ["x_cm", "y_cm", "heading_rad", "confidence"],
+    "additionalProperties": False,
+    "description": "one unlabelled detection in the pool frame",
 }
+
+
+@dataclass(frozen=True)
+class CameraFrame(Message):
+    """One overhead-camera frame's unlabelled detections."""
+
+    TYPE: ClassVar[str] = "shoal.CameraFrame"
+    DESCRIPTION: ClassVar[str] = "Camera (or the hub's simulated camera) to tracker: the detections of one frame."
+    FIELDS: ClassVar[dict[str, dict]] = {
+        "frame": _integer("frame index; the simulated camera uses the control step", minimum=0),
+        "stamp": _STAMP,
+        "detections": _array(_DETECTION, "unlabelled detections, in no particular order", 0, MAX_FISH),
+    }
+
+    frame: int
+    stamp: float
+    detections: list[dict]
+
+
+@dataclass(frozen=True)
+class StartPoses(Message):
+    """Where fish enter the pool: the tracker seeds a track for each at its pose (start-up, joins)."""
+
+    TYPE: ClassVar[str] = "shoal.StartPoses"
+    DESCRIPTION: ClassVar[str] = "Hub (or an operator) to tracker: known poses of fish entering the pool at a step."
+    FIELDS: ClassVar[dict[str, dict]] = {
+        "step": _STEP,
+        "stamp": _STAMP,
+        "fish": _array(_FISH_ID, "fish ids", 0, MAX_FISH),
+        "xy_cm": _array(_array(_COORD, "x, y", 2, 2), "positions in cm", 0, MAX_FISH),
+        "heading_rad": _array(_ANGLE, "headings in rad", 0, MAX_FISH),
+    }
+
+    step: int
+    stamp: float
+    fish: list[int]
+    xy_cm: list[list[float]]
+    heading_rad: list[float]
+
+
+TRACK_STATUS = ("tracking", "coasting", "lost")
+
+
+@dataclass(frozen=True)
+class TrackedPoses(Message):
+    """The tracker's filtered pose of every fish it tracks, for one frame."""
+
+    TYPE: ClassVar[str] = "shoal.TrackedPoses"
+    DESCRIPTION: ClassVar[str] = "Tracker to all: filtered poses, speeds, position covariances and status of one frame."
+    FIELDS: ClassVar[dict[str, dict]] = {
+        "frame": _integer("the camera frame these poses are for", minimum=0),
+        "stamp": _STAMP,
+        "fish": _array(_FISH_ID, "fish ids, in the order of the arrays below", 0, MAX_FISH),
+        "xy_cm": _array(_array(_COORD, "x, y", 2, 2), "filtered positions in cm", 0, MAX_FISH),
+        "heading_rad": _array(_ANGLE, "filtered headings in rad", 0, MAX_FISH),
+        "speed_cm_s": _array(_number("cm/s", minimum=-1e4, maximum=1e4), "filtered speeds", 0, MAX_FISH),
+        "covariance_xy_cm2": _array(
+            _array(_number("cm^2", minimum=-1e12, maximum=1e12), "xx, xy, yy", 3, 3),
+            "position covariance per fish",
+            0,
+            MAX_FISH,
+        ),
+        "status": _array({"enum": list(TRACK_STATUS)}, "tracking, coasting (no detection) or lost", 0, MAX_FISH),
+    }
+
+    frame: int
+    stamp: float
+    fish: list[int]
+    xy_cm: list[list[float]]
+    heading_rad: list[float]
+    speed_cm_s: list[float]
+    covariance_xy_cm2: list[list[float]]
+    status: list[str]
+
+
+MESSAGE_TYPES: dict[str, type[Message]] = {
+    m.TYPE: m
+    for m in (
+        FishObservation, FishAction, FormationMessage, SwarmState, HubStatus, LivelinessChange, CameraFrame,
+        StartPoses, TrackedPoses,
+    )
+}  # fmt: skip
 
 
 # --- parsing and checking ---------------------------------------------------------------------
