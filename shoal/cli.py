@@ -559,7 +559,7 @@ def _add_runtime_parsers(sub) -> None:
     launch.add_argument("--watchdog", type=float, default=1.0, help="agent watchdog in s (default 1)")
     launch.add_argument("--plot", help="PNG of the run")
     launch.add_argument("--source", choices=("hub", "tracker"), default="hub",
-                        help="observations from the hub (default) or from the tracker fed by the simulated camera")  # fmt: skip
+                        help="observations from the hub (default) or from a tracker fed by the camera")  # fmt: skip
     launch.add_argument("--miss-rate", type=float, default=0.05, help="with --source tracker: missed detections")
     launch.add_argument("--false-positive-rate", type=float, default=0.01, help="with --source tracker: clutter")
     launch.add_argument("--json", action="store_true", help="print the summary as one JSON object")

@@ -1,0 +1,165 @@
+"""The tracker: filtered poses beat raw detections, identities hold, clutter steals no track, lost fish are reported."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from agents.classical import ClassicalController
+from simhub import ModelConfig, Pool
+from simhub.camera import CameraConfig, TrackingScore, camera_frame
+from simhub.formation import Formation
+from simhub.protocol import CameraFrame, StartPoses
+from tracker.node import TrackerNode, read_detections
+from tracker.tracker import Tracker, TrackerConfig
+
+SHOAL = [sys.executable, "-m", "shoal"]
+
+
+def closed_loop(n: int, steps: int, camera: CameraConfig, seed: int = 0):
+    """The classical controller swims the pool; the camera sees it; the tracker follows from the start poses."""
+    pool = Pool(n, formation=Formation.make(n, 80.0), seed=seed)
+    obs = pool.reset()
+    ids = np.arange(n)
+    tracker, score, policy, model = Tracker(), TrackingScore(), ClassicalController(), ModelConfig()
+    for i in ids:
+        tracker.start(i, pool.xy_cm[0, i], pool.heading_rad[0, i])
+    for k in range(steps):
+        detections, truth = camera_frame(seed, 0, k, ids, pool.xy_cm[0], pool.heading_rad[0], camera, model)
+        tracker.step(detections)
+        true_xy = {i: pool.xy_cm[0, i] for i in ids}
+        score.add_raw(detections, truth, true_xy)
+        p = tracker.poses()
+        score.add_poses(
+            {
+                "fish": list(p),
+                "xy_cm": [v[0].tolist() for v in p.values()],
+                "heading_rad": [v[1] for v in p.values()],
+                "covariance_xy_cm2": [[v[3][0, 0], v[3][0, 1], v[3][1, 1]] for v in p.values()],
+                "status": [v[4] for v in p.values()],
+            },
+            true_xy, {i: float(pool.heading_rad[0, i]) for i in ids},
+        )  # fmt: skip
+        obs = pool.step(policy.act(obs)).obs
+    return score.summary(), tracker
+
+
+def test_filtered_positions_beat_the_raw_detections_and_identities_hold():
+    summary, _ = closed_loop(6, 1500, CameraConfig(miss_rate=0.1, false_positive_rate=0.02))
+    assert summary["rmse_cm"] <= 0.6 * summary["raw_rmse_cm"]
+    assert summary["id_switches"] == 0 and summary["lost_frames"] == 0
+    assert 0.5 < summary["nees"] < 8  # consistent: 2 would be ideal for a 2-d position
+
+
+def test_the_camera_is_a_pure_function_of_seed_and_poses_and_shuffles():
+    xy, h = np.array([[100.0, 100.0], [200.0, 100.0], [150.0, 50.0]]), np.zeros(3)
+    cam = CameraConfig(miss_rate=0.0, false_positive_rate=0.0)
+    a = camera_frame(1, 0, 5, np.arange(3), xy, h, cam, ModelConfig())
+    b = camera_frame(1, 0, 5, np.arange(3), xy, h, cam, ModelConfig())
+    assert a == b
+    orders = {tuple(camera_frame(1, 0, k, np.arange(3), xy, h, cam, ModelConfig())[1]) for k in range(20)}
+    assert len(orders) > 1  # the order of detections is not the order of fish
+    errors = [np.hypot(d["x_cm"] - xy[f, 0], d["y_cm"] - xy[f, 1]) for d, f in zip(*a, strict=True)]
+    assert all(2.0 < e < 6.0 for e in errors)  # e_O: about 4 cm
+
+
+def test_a_burst_of_clutter_does_not_steal_a_track():
+    tracker = Tracker()
+    tracker.start(0, [100.0, 100.0], 0.0)
+    tracker.start(1, [200.0, 100.0], np.pi)
+    rng = np.random.default_rng(0)
+    for k in range(60):
+        x0 = 100.0 + 1.0 * k
+        frame = [
+            {"x_cm": x0 + rng.normal(0, 2), "y_cm": 100.0 + rng.normal(0, 2), "heading_rad": 0.0, "confidence": 0.9},
+            {"x_cm": 200.0 - 1.0 * k, "y_cm": 100.0, "heading_rad": np.pi, "confidence": 0.9},
+        ]
+        if 20 <= k < 30:  # a burst: 30 false detections, some right next to fish 0 with wrong headings
+            frame += [
+                {"x_cm": x0 + rng.uniform(-25, 25), "y_cm": 100.0 + rng.uniform(-25, 25),
+                 "heading_rad": float(rng.uniform(1.0, 5.0)), "confidence": 0.5}
+                for _ in range(30)
+            ]  # fmt: skip
+            rng.shuffle(frame)
+        tracker.step(frame)
+    xy, heading, speed, _, status = tracker.poses()[0]
+    assert status == "tracking" and abs(xy[0] - 159.0) < 5 and abs(xy[1] - 100.0) < 5
+    assert abs(speed - 25.0) < 10  # 1 cm a frame
+
+
+def test_a_vanished_fish_is_reported_lost_and_re_acquired():
+    tracker = Tracker(TrackerConfig(coast_limit=10))
+    tracker.start(0, [100.0, 100.0], 0.0)
+    tracker.start(1, [200.0, 150.0], 0.0)
+    other = {"x_cm": 200.0, "y_cm": 150.0, "heading_rad": 0.0, "confidence": 1.0}
+    for _ in range(5):
+        tracker.step([{"x_cm": 100.0, "y_cm": 100.0, "heading_rad": 0.0, "confidence": 1.0}, other])
+    statuses = [tracker.step([other])[0] for _ in range(15)]
+    assert statuses[0] == "coasting" and statuses[-1] == "lost"
+    back = tracker.step([{"x_cm": 104.0, "y_cm": 101.0, "heading_rad": 0.1, "confidence": 1.0}, other])
+    assert back[0] == "tracking" and back[1] == "tracking"
+
+
+def test_the_tracker_observes_with_the_simulators_own_observation_code():
+    pool = Pool(3, formation=Formation.make(3, 80.0), seed=4)
+    pool.reset()
+    node = TrackerNode()
+    node.start(StartPoses(0, 0.0, [0, 1, 2], pool.xy_cm[0].tolist(), pool.heading_rad[0].tolist()))
+    exact = [{"x_cm": x, "y_cm": y, "heading_rad": h, "confidence": 1.0}
+             for (x, y), h in zip(pool.xy_cm[0].tolist(), pool.heading_rad[0].tolist(), strict=True)]  # fmt: skip
+    _, observations = node.on_frame(CameraFrame(0, 0.0, exact))
+    poses = node.tracker.poses()
+    xy = np.array([poses[f][0] for f in (0, 1, 2)])[None]
+    heading = np.array([poses[f][1] for f in (0, 1, 2)])[None]
+    values, _ = pool.observe_poses(xy, heading)
+    assert [o.values for o in observations] == values[0].tolist()
+
+
+def test_bad_detections_are_dropped_and_counted(tmp_path):
+    tracker = Tracker()
+    tracker.start(0, [100.0, 100.0], 0.0)
+    tracker.step([{"x_cm": 5000.0, "y_cm": 100.0, "heading_rad": None, "confidence": 1.0}])
+    assert tracker.dropped == {"outside-pool": 1}
+    lines = tmp_path / "frames.jsonl"
+    good = CameraFrame(0, 1.0, [{"x_cm": 1.0, "y_cm": 2.0, "heading_rad": None, "confidence": 1.0}]).to_dict()
+    lines.write_text(
+        "\n".join([json.dumps(good), "not json", '{"frame": 1, "stamp": 1, "detections": [{"x_cm": NaN}]}'])
+    )
+    assert [f.frame for f in read_detections(lines)] == [0]
+    csv = tmp_path / "frames.csv"
+    csv.write_text("frame,stamp,x_cm,y_cm,heading_rad,confidence\n0,0,1,2,,1\n0,0,nan,2,0,1\n1,0.04,3,4,0.5,0.9\n")
+    frames = read_detections(csv)
+    assert [len(f.detections) for f in frames] == [1, 1] and frames[1].detections[0]["heading_rad"] == 0.5
+
+
+def test_tracking_a_detections_file_on_the_command_line(tmp_path):
+    start = tmp_path / "start.json"
+    start.write_text(json.dumps({"fish": [7], "xy_cm": [[50.0, 50.0]], "heading_rad": [0.0]}))
+    frames = tmp_path / "frames.jsonl"
+    def frame(k: int) -> str:
+        detection = {"x_cm": 50.0 + k, "y_cm": 50.0, "heading_rad": 0.0, "confidence": 1.0}
+        return json.dumps(CameraFrame(k, k * 0.04, [detection]).to_dict())
+
+    frames.write_text("\n".join(frame(k) for k in range(30)))
+    out = tmp_path / "poses.jsonl"
+    run = subprocess.run([*SHOAL, "tracker", "--detections", str(frames), "--start", str(start), "-o", str(out)],
+                         capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    poses = [json.loads(line) for line in out.read_text().splitlines()]
+    assert len(poses) == 30 and poses[-1]["fish"] == [7] and abs(poses[-1]["xy_cm"][0][0] - 79.0) < 3
+
+
+@pytest.mark.parametrize("source", ["tracker"])
+def test_launch_with_the_tracker_in_the_loop_reports_tracking_figures(source):
+    out = subprocess.run(
+        [*SHOAL, "launch", "--fish", "3", "--policy", "classical", "--steps", "150", "--source", source, "--json"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr[-2000:]
+    summary = json.loads(out.stdout)
+    tracking = summary["tracking"]
+    assert set(tracking) >= {"rmse_cm", "raw_rmse_cm", "heading_rmse_rad", "id_switches", "nees"}
+    assert tracking["rmse_cm"] < tracking["raw_rmse_cm"] and tracking["id_switches"] == 0
+    assert summary["steps"] == 150 and summary["missing_actions"] == 0 and summary["results"]
