@@ -223,7 +223,7 @@ def cmd_tracker(args: argparse.Namespace) -> int:
             only = {int(v) for v in args.fish.split(",")}
         except ValueError:
             raise ShoalError(f"--fish expects comma-separated fish ids, got {args.fish!r}") from None
-    node = TrackerNode(TrackerConfig(coast_limit=args.coast_limit), only=only)
+    node = TrackerNode(TrackerConfig(coast_limit=args.coast_limit, heading_noise_rad=args.heading_noise), only=only)
     if args.detections:
         if not args.start:
             raise ShoalError("tracking a detections file needs the start poses: --start FILE (docs/tracker.md)")
@@ -267,7 +267,9 @@ def cmd_launch(args: argparse.Namespace) -> int:
         source=args.source,
         hub_args=[
             "--miss-rate", str(args.miss_rate), "--false-positive-rate", str(args.false_positive_rate),
+            "--heading-noise", str(args.heading_noise),
         ] if args.source == "tracker" else [],
+        tracker_args=["--heading-noise", str(args.heading_noise)] if args.source == "tracker" else [],
     )  # fmt: skip
     summary = launch(settings)
     if args.json:
@@ -562,6 +564,7 @@ def _add_runtime_parsers(sub) -> None:
                         help="observations from the hub (default) or from a tracker fed by the camera")  # fmt: skip
     launch.add_argument("--miss-rate", type=float, default=0.05, help="with --source tracker: missed detections")
     launch.add_argument("--false-positive-rate", type=float, default=0.01, help="with --source tracker: clutter")
+    launch.add_argument("--heading-noise", type=float, default=0.1, help="with --source tracker: heading error, rad")
     launch.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     launch.set_defaults(func=cmd_launch)
 
@@ -578,6 +581,7 @@ def _add_runtime_parsers(sub) -> None:
     trk.add_argument("--fish-from", choices=("liveliness",), help="only fish whose controller is alive")
     trk.add_argument("--start", help="start poses, JSON {fish, xy_cm, heading_rad} (default: from the hub)")
     trk.add_argument("--coast-limit", type=int, default=25, help="frames without detection before lost (default 25)")
+    trk.add_argument("--heading-noise", type=float, default=0.1, help="std of a detected heading, rad (default 0.1)")
     trk.add_argument("--detections", help="track a file of frames (JSON lines or CSV) instead of the camera")
     trk.add_argument("-o", "--output", help="with --detections: write the poses here (JSON lines)")
     connect_options(trk)

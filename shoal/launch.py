@@ -56,6 +56,8 @@ class LaunchSettings:
     """'hub': the hub observes; 'tracker': the hub publishes camera frames and a tracker process observes."""
     hub_args: list[str] = field(default_factory=list)
     """Extra `shoal hub` options (e.g. --dynamics cpg)."""
+    tracker_args: list[str] = field(default_factory=list)
+    """Extra `shoal tracker` options (e.g. --heading-noise 0.03)."""
 
     def __post_init__(self) -> None:
         if isinstance(self.fish, bool) or int(self.fish) != self.fish or self.fish < 2:
@@ -223,7 +225,15 @@ def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = N
             ]  # fmt: skip
             if settings.source == "tracker":
                 hub_argv += ["--output", "detections"]
-                tracker = Child("tracker", ["tracker", "--connect", endpoint, "--namespace", settings.namespace], sink)
+                tracker_argv = [
+                    "tracker",
+                    "--connect",
+                    endpoint,
+                    "--namespace",
+                    settings.namespace,
+                    *settings.tracker_args,
+                ]
+                tracker = Child("tracker", tracker_argv, sink)
                 children.append(tracker)
                 _wait_ready(tracker, 20.0, stop)
             hub = Child("hub", hub_argv, sink)

@@ -23,6 +23,8 @@ from simhub.geometry import TWO_PI, wrap_angle
 _CAMERA_CHANNELS = (10, 11, 12, 13, 14, 15)
 _CLUTTER_LANE = noise.EPISODE_LANE + 1
 MAX_CLUTTER = 64
+MATCH_CM = 20.0
+"""A track is matched to a true fish (for counting ID switches) only within this distance."""
 """At most this many false detections in one frame."""
 
 
@@ -155,11 +157,25 @@ class TrackingScore:
                 self.nees.append(float(err @ np.linalg.solve(p, err)))
             except np.linalg.LinAlgError:
                 pass
-            nearest = ids[int(np.argmin(np.sum((truth_xy - np.asarray(xy)) ** 2, axis=1)))]
-            wrong = nearest != f
-            if wrong and not self._wrong.get(f, False):
-                self.id_switches += 1  # the track of f now sits on another fish
-            self._wrong[f] = wrong
+        self._count_switches(poses, ids, truth_xy)
+
+    def _count_switches(self, poses: dict, ids: list[int], truth_xy: np.ndarray) -> None:
+        """An ID switch: the true fish a track is matched to (globally, within MATCH_CM) changes away from its own."""
+        from scipy.optimize import linear_sum_assignment
+
+        tracks = [(f, xy) for f, xy, status in zip(poses["fish"], poses["xy_cm"], poses["status"], strict=True)
+                  if status != "lost"]  # fmt: skip
+        if not tracks:
+            return
+        d = np.linalg.norm(np.array([xy for _, xy in tracks])[:, None, :] - truth_xy[None, :, :], axis=-1)
+        rows, cols = linear_sum_assignment(d)
+        for r, c in zip(rows, cols, strict=True):
+            if d[r, c] > MATCH_CM:
+                continue
+            f, matched = tracks[r][0], ids[c]
+            if matched != f and not self._wrong.get(f, False):
+                self.id_switches += 1  # the track of f now follows another fish
+            self._wrong[f] = matched != f
 
     def summary(self) -> dict:
         """{"rmse_cm", "raw_rmse_cm", "heading_rmse_rad", "id_switches", "nees", "frames", "lost_frames"}."""

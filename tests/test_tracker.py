@@ -138,6 +138,7 @@ def test_tracking_a_detections_file_on_the_command_line(tmp_path):
     start = tmp_path / "start.json"
     start.write_text(json.dumps({"fish": [7], "xy_cm": [[50.0, 50.0]], "heading_rad": [0.0]}))
     frames = tmp_path / "frames.jsonl"
+
     def frame(k: int) -> str:
         detection = {"x_cm": 50.0 + k, "y_cm": 50.0, "heading_rad": 0.0, "confidence": 1.0}
         return json.dumps(CameraFrame(k, k * 0.04, [detection]).to_dict())

@@ -129,6 +129,23 @@ class Track:
             return "tracking"
         return "lost" if self.missed > self.config.coast_limit else "coasting"
 
+    def costs(self, z3: np.ndarray, has_heading: np.ndarray) -> np.ndarray:
+        """Mahalanobis distance to each detection (D, 3 rows: x, y, heading or 0) over its gate (<= 1 passes)."""
+        f = self.filter
+        out = np.empty(len(z3))
+        for with_heading, gate in ((True, GATE_3), (False, GATE_2)):
+            rows = has_heading if with_heading else ~has_heading
+            if not rows.any():
+                continue
+            n = 3 if with_heading else 2
+            h = _H3[:n]
+            s = h @ f.P @ h.T + f.R[:n, :n]
+            r = z3[rows, :n] - (h @ f.x)[None, :]
+            if n == 3:
+                r[:, 2] = wrap_angle(r[:, 2])
+            out[rows] = np.einsum("di,ij,dj->d", r, np.linalg.inv(s), r) / gate
+        return out
+
     def cost(self, detection: dict) -> float:
         """Mahalanobis distance to a detection over its gate (<= 1 passes)."""
         f = self.filter
@@ -197,7 +214,9 @@ class Tracker:
         for group in (live, lost):
             if not group or not free:
                 continue
-            cost = np.array([[t.cost(dets[j]) for j in free] for t in group])
+            z3 = np.array([[dets[j]["x_cm"], dets[j]["y_cm"], dets[j]["heading_rad"] or 0.0] for j in free])
+            has_heading = np.array([dets[j]["heading_rad"] is not None for j in free])
+            cost = np.array([t.costs(z3, has_heading) for t in group])
             rows, cols = linear_sum_assignment(np.minimum(cost, 1e6))
             taken = set()
             for r, c in zip(rows, cols, strict=True):
