@@ -164,3 +164,17 @@ def test_launch_with_the_tracker_in_the_loop_reports_tracking_figures(source):
     assert set(tracking) >= {"rmse_cm", "raw_rmse_cm", "heading_rmse_rad", "id_switches", "nees"}
     assert tracking["rmse_cm"] < tracking["raw_rmse_cm"] and tracking["id_switches"] == 0
     assert summary["steps"] == 150 and summary["missing_actions"] == 0 and summary["results"]
+
+
+def test_a_lost_fish_gets_no_observations_and_the_others_carry_on():
+    node = TrackerNode(TrackerConfig(coast_limit=5))
+    start = [[100.0, 100.0], [200.0, 100.0], [150.0, 150.0]]
+    node.start(StartPoses(0, 0.0, [0, 1, 2], start, [0.0, 0.0, 0.0]))
+    seen = [{"x_cm": x, "y_cm": y, "heading_rad": 0.0, "confidence": 1.0} for x, y in start]
+    for k in range(3):
+        _, observations = node.on_frame(CameraFrame(k, 0.0, seen))
+        assert [o.fish for o in observations] == [0, 1, 2]
+    for k in range(3, 12):  # fish 2 vanishes
+        tracked, observations = node.on_frame(CameraFrame(k, 0.0, seen[:2]))
+    assert tracked.status == ["tracking", "tracking", "lost"]
+    assert [o.fish for o in observations] == [0, 1] and observations[0].neighbours == [1, 1]
