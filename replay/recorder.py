@@ -77,6 +77,8 @@ class Recorder:
         self.path = Path(path)
         if self.path.is_dir():
             raise ShoalError(f"record output {str(self.path)!r} is a folder: give a file name, e.g. run.mcap")
+        if self.path.exists():
+            raise ShoalError(f"record output {str(self.path)!r} exists: choose another name or delete it first")
         self.flush_s = flush_s
         self.meta = {k: str(v) for k, v in (meta or {}).items()}
         self.pending: deque[tuple[str, bytes, int]] = deque()

@@ -305,11 +305,13 @@ def cmd_demo(args: argparse.Namespace) -> int:
         f"--radius {args.radius} --plot {args.plot} --record {args.record}",
         flush=True,
     )
-    args.mode, args.duration, args.listen, args.slots = "lockstep", None, None, "equal"
-    args.hz, args.deadline, args.watchdog, args.json = 25.0, 1.0, 1.0, False
     if Path(args.record).exists():
         Path(args.record).unlink()  # the demo's own output from a previous run
-    cmd_launch(args)
+    launch_args = build_parser().parse_args(
+        ["launch", "--fish", str(args.fish), "--policy", args.policy, "--steps", str(args.steps), "--seed",
+         str(args.seed), "--radius", str(args.radius), "--plot", args.plot, "--record", args.record]
+    )  # fmt: skip
+    cmd_launch(launch_args)
     print(f"plot written to {Path(args.plot).resolve()}")
     print(
         f"recording written to {Path(args.record).resolve()}: `shoal replay info {args.record}`, "
