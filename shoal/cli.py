@@ -180,7 +180,7 @@ def cmd_hub(args: argparse.Namespace) -> int:
             false_positive_rate=args.false_positive_rate,
         ),
     )
-    with client_session(args.connect, "shoal hub") as session:
+    with client_session(args.connect, "shoal hub", args.config) as session:
         print("hub ready", flush=True)
         summary, episode = run_hub(session, settings, stop, version=__version__)
     if args.plot and episode is not None:
@@ -205,7 +205,7 @@ def cmd_agent(args: argparse.Namespace) -> int:
     _log_setup()
     stop = _stop_event()
     policy = load_policy(args.policy)
-    with client_session(args.connect, f"shoal agent {args.id}") as session:
+    with client_session(args.connect, f"shoal agent {args.id}", args.config) as session:
         counts = run_agent(session, args.id, policy, args.namespace, args.watchdog, stop)
     print(f"agent {args.id} stopped: {json.dumps(counts)}", flush=True)
     return 0
@@ -239,7 +239,7 @@ def cmd_tracker(args: argparse.Namespace) -> int:
     stop = _stop_event()
     from simhub.transport import client_session
 
-    with client_session(args.connect, "shoal tracker") as session:
+    with client_session(args.connect, "shoal tracker", args.config) as session:
         counts = run_tracker(session, node, args.namespace, args.fish_from == "liveliness", args.start, stop)
     print(f"tracker stopped: {json.dumps(counts)}", flush=True)
     return 0
@@ -265,6 +265,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
         watchdog_s=args.watchdog,
         plot=args.plot,
         source=args.source,
+        secure=args.secure,
         hub_args=[
             "--miss-rate", str(args.miss_rate), "--false-positive-rate", str(args.false_positive_rate),
             "--heading-noise", str(args.heading_noise),
@@ -325,7 +326,7 @@ def cmd_formation(args: argparse.Namespace) -> int:
     from simhub.hub import publish_formation
     from simhub.transport import client_session
 
-    with client_session(args.connect, "shoal formation") as session:
+    with client_session(args.connect, "shoal formation", args.config) as session:
         step = publish_formation(session, args.radius, args.slots, tuple(args.centre), args.namespace, args.wait)
     print(f"formation in force from step {step}" if step is not None else "formation published (no hub seen)")
     return 0
@@ -349,7 +350,7 @@ def cmd_record(args: argparse.Namespace) -> int:
     _log_setup()
     stop = _stop_event()
     meta = _meta(args.meta)
-    with client_session(args.connect, "shoal record") as session:
+    with client_session(args.connect, "shoal record", args.config) as session:
         summary = run_recorder(session, args.output, args.namespace, args.keys, meta, stop)
     print(f"recorded {summary['messages']} messages on {summary['channels']} channels to {args.output}", flush=True)
     return 0
@@ -398,11 +399,23 @@ def cmd_replay(args: argparse.Namespace) -> int:
         from simhub.transport import client_session
 
         stop = _stop_event()
-        with client_session(args.connect, "shoal replay play") as session:
+        with client_session(args.connect, "shoal replay play", args.config) as session:
             out = play(session, args.file, args.rate, args.fast, args.loop, args.keys, args.start, args.end, stop)
         print(f"published {out['published']} messages in {out['wall_s']:.2f} s ({out['loops']} pass(es))")
         return 0
     raise ShoalError("replay needs a subcommand: info, play, verify, plot or recover")
+
+
+def cmd_keys(args: argparse.Namespace) -> int:
+    """Per-fish credentials and the router's access-control config."""
+    from simhub.security import make_keys
+
+    files = make_keys(args.output, args.fish, args.listen, args.namespace)
+    print(f"wrote credentials and configs for {args.fish} fish to {args.output}:")
+    print(f"  shoal router --config {files['router']}")
+    print(f"  shoal hub --config {files['hub']} ...;  shoal agent --id I --config {args.output}/fish-I.json5 ...")
+    print(f"  recorder, tracker, shoal formation: --config {files['operator']}")
+    return 0
 
 
 def cmd_schema(args: argparse.Namespace) -> int:
@@ -507,6 +520,7 @@ def _add_runtime_parsers(sub) -> None:
 
     def connect_options(p: argparse.ArgumentParser) -> None:
         p.add_argument("--connect", default=DEFAULT_ENDPOINT, help=f"router endpoint (default {DEFAULT_ENDPOINT})")
+        p.add_argument("--config", help="Zenoh json5 config for this session, e.g. a credential from `shoal keys`")
         p.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="key prefix of the swarm (default shoal)")
 
     router = sub.add_parser("router", help="the embedded Zenoh router every process connects to")
@@ -568,6 +582,7 @@ def _add_runtime_parsers(sub) -> None:
     launch.add_argument("--false-positive-rate", type=float, default=0.01, help="with --source tracker: clutter")
     launch.add_argument("--heading-noise", type=float, default=0.1, help="with --source tracker: heading error, rad")
     launch.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    launch.add_argument("--secure", action="store_true", help="per-fish credentials and access control (shoal keys)")
     launch.set_defaults(func=cmd_launch)
 
     formation = sub.add_parser("formation", help="change the formation of a running swarm")
@@ -622,6 +637,13 @@ def _add_runtime_parsers(sub) -> None:
     r_recover.add_argument("file")
     r_recover.add_argument("-o", "--output", required=True, help="MCAP file to write")
     rp.set_defaults(func=cmd_replay)
+
+    keys = sub.add_parser("keys", help="per-fish credentials and the router's access control (for --secure)")
+    keys.add_argument("--fish", type=int, required=True, help="fish ids 0..N-1 get a credential each")
+    keys.add_argument("-o", "--output", required=True, help="folder to write them to")
+    keys.add_argument("--listen", default=DEFAULT_ENDPOINT, help=f"the router's endpoint (default {DEFAULT_ENDPOINT})")
+    keys.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="key prefix of the swarm (default shoal)")
+    keys.set_defaults(func=cmd_keys)
 
     schema = sub.add_parser("schema", help="the JSON Schema of every message type")
     schema.add_argument("--out", help="write one FILE.schema.json per type into this folder")

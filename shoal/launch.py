@@ -52,6 +52,8 @@ class LaunchSettings:
     namespace: str = "shoal"
     start_timeout_s: float = 60.0
     plot: str | None = None
+    secure: bool = False
+    """Per-fish credentials and access control in the router (simhub.security)."""
     source: str = "hub"
     """'hub': the hub observes; 'tracker': the hub publishes camera frames and a tracker process observes."""
     hub_args: list[str] = field(default_factory=list)
@@ -198,8 +200,14 @@ def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = N
     agents: list[Child] = []
     with tempfile.TemporaryDirectory(prefix="shoal-launch-") as tmp:
         summary_path = Path(tmp) / "hub-summary.json"
+        creds: dict[str, list[str]] = {}
+        if settings.secure:
+            from simhub.security import make_keys
+
+            files = make_keys(Path(tmp) / "keys", settings.fish, endpoint, settings.namespace)
+            creds = {role: ["--config", str(path)] for role, path in files.items()}
         try:
-            router = Child("router", ["router", "--listen", endpoint], sink)
+            router = Child("router", ["router", "--listen", endpoint, *creds.get("router", [])], sink)
             children.append(router)
             _wait_ready(router, 10.0, stop)
             recorder = None
@@ -210,7 +218,8 @@ def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = N
                 }  # fmt: skip
                 meta_args = [a for k, v in meta.items() for a in ("--meta", f"{k}={v}")]
                 recorder = Child("recorder", ["record", "-o", settings.record, "--connect", endpoint,
-                                              "--namespace", settings.namespace, *meta_args], sink)  # fmt: skip
+                                              "--namespace", settings.namespace, *meta_args,
+                                              *creds.get("operator", [])], sink)  # fmt: skip
                 children.append(recorder)
                 _wait_ready(recorder, 20.0, stop)
             hub_argv = [
@@ -221,7 +230,7 @@ def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = N
                 *(["--steps", str(settings.steps)] if settings.steps is not None else []),
                 *(["--duration", str(settings.duration_s)] if settings.duration_s is not None else []),
                 *(["--plot", settings.plot] if settings.plot else []),
-                *settings.hub_args,
+                *settings.hub_args, *creds.get("hub", []),
             ]  # fmt: skip
             if settings.source == "tracker":
                 hub_argv += ["--output", "detections"]
@@ -247,6 +256,7 @@ def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = N
                 agent_argv = [
                     "agent", "--id", str(i), "--policy", settings.policy, "--connect", endpoint,
                     "--namespace", settings.namespace, "--watchdog", str(settings.watchdog_s),
+                    *creds.get(f"fish-{i}", []),
                 ]  # fmt: skip
                 agents.append(Child(f"agent {i}", agent_argv, sink))
                 children.append(agents[-1])

@@ -75,9 +75,12 @@ def open_session(conf, what: str = "session"):
         raise ShoalError(f"{what}: cannot open a Zenoh session on {where}: {text}{hint}") from None
 
 
-def client_session(connect: str, what: str):
-    """A client session connected to the router at `connect`, or a one-line ShoalError after a bounded wait."""
-    return open_session(zenoh_config("client", connect=[connect]), what)
+def client_session(connect: str, what: str, config_file: str | Path | None = None):
+    """A client session connected to the router at `connect`, or a one-line ShoalError after a bounded wait.
+
+    `config_file` is a Zenoh json5 config merged underneath (e.g. a credential from `shoal keys`).
+    """
+    return open_session(zenoh_config("client", connect=[connect], config_file=config_file), what)
 
 
 class RejectLog:
