@@ -173,6 +173,7 @@ def cmd_hub(args: argparse.Namespace) -> int:
         model=ModelConfig(dynamics=args.dynamics),
         namespace=args.namespace,
         output=args.output,
+        on_leave=args.on_leave,
         camera=CameraConfig(
             heading_noise_std_rad=args.heading_noise,
             heading_missing_rate=args.heading_missing_rate,
@@ -266,6 +267,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
         plot=args.plot,
         source=args.source,
         secure=args.secure,
+        respawn=args.respawn,
         hub_args=[
             "--miss-rate", str(args.miss_rate), "--false-positive-rate", str(args.false_positive_rate),
             "--heading-noise", str(args.heading_noise),
@@ -544,6 +546,8 @@ def _add_runtime_parsers(sub) -> None:
     hub.add_argument("--dynamics", choices=("table", "cpg"), default="table", help="fish model dynamics")
     hub.add_argument("--output", choices=("observations", "detections"), default="observations",
                      help="publish each fish's observation (default), or camera frames for a tracker")  # fmt: skip
+    hub.add_argument("--on-leave", choices=("remove", "stop"), default="remove",
+                     help="a fish whose controller goes: remove it (default) or stop it until it returns")  # fmt: skip
     hub.add_argument("--miss-rate", type=float, default=0.05, help="camera: probability a fish is not detected")
     hub.add_argument("--false-positive-rate", type=float, default=0.01, help="camera: clutter per fish per frame")
     hub.add_argument("--heading-noise", type=float, default=0.1, help="camera: heading error std, rad")
@@ -583,6 +587,8 @@ def _add_runtime_parsers(sub) -> None:
     launch.add_argument("--heading-noise", type=float, default=0.1, help="with --source tracker: heading error, rad")
     launch.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     launch.add_argument("--secure", action="store_true", help="per-fish credentials and access control (shoal keys)")
+    launch.add_argument("--respawn", action="store_true",
+                        help="restart agents that die (back-off 0.5 s, doubling to 8 s)")  # fmt: skip
     launch.set_defaults(func=cmd_launch)
 
     formation = sub.add_parser("formation", help="change the formation of a running swarm")

@@ -52,6 +52,8 @@ class LaunchSettings:
     namespace: str = "shoal"
     start_timeout_s: float = 60.0
     plot: str | None = None
+    respawn: bool = False
+    """Restart agents that die, with a back-off; the hub keeps their fish stopped meanwhile (--on-leave stop)."""
     secure: bool = False
     """Per-fish credentials and access control in the router (simhub.security)."""
     source: str = "hub"
@@ -198,6 +200,7 @@ def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = N
     endpoint = settings.listen or free_endpoint()
     children: list[Child] = []
     agents: list[Child] = []
+    restarts: dict[int, int] = {}
     with tempfile.TemporaryDirectory(prefix="shoal-launch-") as tmp:
         summary_path = Path(tmp) / "hub-summary.json"
         creds: dict[str, list[str]] = {}
@@ -231,6 +234,7 @@ def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = N
                 *(["--duration", str(settings.duration_s)] if settings.duration_s is not None else []),
                 *(["--plot", settings.plot] if settings.plot else []),
                 *settings.hub_args, *creds.get("hub", []),
+                *(["--on-leave", "stop"] if settings.respawn else []),
             ]  # fmt: skip
             if settings.source == "tracker":
                 hub_argv += ["--output", "detections"]
@@ -247,29 +251,45 @@ def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = N
                 _wait_ready(tracker, 20.0, stop)
             hub = Child("hub", hub_argv, sink)
             children.append(hub)
+            agent_argvs: list[list[str]] = []
             for i in range(settings.fish):
                 # At most STARTING_AT_ONCE agents start together: on a small machine a hundred
                 # interpreters starting at once would starve the router past the connect timeout.
                 while sum(not c.ready.is_set() for c in agents) >= STARTING_AT_ONCE and not stop.is_set():
                     _check_started(agents)
                     stop.wait(0.02)
-                agent_argv = [
+                agent_argvs.append([
                     "agent", "--id", str(i), "--policy", settings.policy, "--connect", endpoint,
                     "--namespace", settings.namespace, "--watchdog", str(settings.watchdog_s),
                     *creds.get(f"fish-{i}", []),
-                ]  # fmt: skip
-                agents.append(Child(f"agent {i}", agent_argv, sink))
+                ])  # fmt: skip
+                agents.append(Child(f"agent {i}", agent_argvs[i], sink))
                 children.append(agents[-1])
+            backoff = [0.5] * len(agents)
+            due: dict[int, float] = {}
             while hub.popen.poll() is None and not stop.is_set():
-                _check_started(agents)
+                if not settings.respawn:
+                    _check_started(agents)
                 hub.sample_rss()
                 router.sample_rss()
-                for c in agents:
+                for i, c in enumerate(agents):
                     c.sample_rss()
                     if c.popen.poll() is not None and not getattr(c, "_reported", False):
                         c._reported = True  # type: ignore[attr-defined]
                         sink(f"{'launch':>9} | {c.name} (pid {c.pid}) exited with code {c.popen.returncode}")
-                stop.wait(0.25)
+                        if settings.respawn:
+                            due[i] = time.monotonic() + backoff[i]
+                            sink(f"{'launch':>9} | restarting {c.name} in {backoff[i]:g} s")
+                            backoff[i] = min(2 * backoff[i], 8.0)
+                for i, when in list(due.items()):
+                    if time.monotonic() >= when:
+                        del due[i]
+                        peak = agents[i].rss_mb
+                        agents[i] = Child(f"agent {i}", agent_argvs[i], sink)
+                        agents[i].rss_mb = peak
+                        children.append(agents[i])
+                        restarts[i] = restarts.get(i, 0) + 1
+                stop.wait(0.1)
         finally:
             interrupted = stop.is_set()
             for c in agents:
@@ -301,6 +321,7 @@ def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = N
         }
         for i, c in enumerate(agents)
     ]
+    summary["restarts"] = {str(i): n for i, n in restarts.items()}
     summary["cpu_s"] = {c.name: c.cpu_s for c in children if c.name in ("router", "hub", "recorder", "tracker")}
     if settings.record:
         summary["record"] = str(Path(settings.record).resolve())

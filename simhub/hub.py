@@ -89,6 +89,9 @@ class HubSettings:
     model: ModelConfig = field(default_factory=ModelConfig)
     task: TaskConfig = field(default_factory=TaskConfig)
     namespace: str = "shoal"
+    on_leave: str = "remove"
+    """When a controller's token goes: 'remove' the fish (the formation re-spaces) or 'stop' it in place
+    (it gets the safe stop every step and resumes when a controller with its id comes back)."""
     output: str = "observations"
     """'observations': each fish's observation; 'detections': camera frames for a tracker (simhub.camera)."""
     camera: CameraConfig = field(default_factory=CameraConfig)
@@ -96,6 +99,7 @@ class HubSettings:
     def __post_init__(self) -> None:
         require_choice("mode", self.mode, MODES)
         require_choice("output", self.output, OUTPUTS)
+        require_choice("on_leave", self.on_leave, ("remove", "stop"))
         require_positive("hz", self.hz)
         require_positive("deadline_s", self.deadline_s)
         require_positive("radius_cm", self.radius_cm)
@@ -438,6 +442,7 @@ def run_hub(
         formation_pub.put(replace(sim.formation_spec, stamp=time.time()).encode())
 
     observed_step = -1
+    stopped: set[int] = set()
 
     truths: dict[int, tuple[dict, dict]] = {}
 
@@ -477,6 +482,16 @@ def run_hub(
         with inbox.lock:
             alive = sorted(inbox.alive)
         before = set(sim.members)
+        if settings.on_leave == "stop" and sim.pool is not None:
+            gone = sorted(before - set(alive))
+            for f in gone:
+                if f not in stopped:
+                    log.warning("fish %d's controller is gone at step %d: safe stop until it returns", f, sim.step)
+            for f in stopped - set(gone):
+                log.info("fish %d's controller is back at step %d", f, sim.step)
+            stopped.clear()
+            stopped.update(gone)
+            alive = sorted(before | set(alive))
         if sim.set_members(alive):
             log.info("fish in the pool at step %d: %s", sim.step, alive)
             if sim.pool is not None:
@@ -575,8 +590,11 @@ def run_hub(
             applied_state = sim.state(time.time(), None, [])
             applied, late = sim.advance(actions)
             missing_actions += len(late)
-            if late and lockstep:
-                log.warning("step %d: no action from fish %s by the deadline; safe stop applied", sim.step - 1, late)
+            late_alive = [f for f in late if f not in stopped]
+            if late_alive and lockstep:
+                log.warning(
+                    "step %d: no action from fish %s by the deadline; safe stop applied", sim.step - 1, late_alive
+                )
             state_pub.put(replace(applied_state, action=applied, late=late).encode())
             if not lockstep:
                 publish_observations()
