@@ -142,3 +142,13 @@ def test_launch_respawn_restarts_a_killed_agent():
     summary = json.loads(out)
     assert summary["restarts"] == {"1": 1}
     assert "controller is back" in err
+
+
+def test_the_formation_keeps_swimming_through_a_slow_lossy_wire():
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "benchmarks"))
+    from bench_wire import run
+
+    result = run(delay_s=0.04, loss=0.05, seconds=12.0)
+    assert result["steps"] >= 12 * 25 * 0.9  # the hub kept its clock
+    assert "dropped" in result["relay"] and result["missing_action_fraction"] < 0.25
+    assert result["steady"]["err_t_rms"] < 20.0  # still on its way to the circle, not lost
