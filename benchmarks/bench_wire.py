@@ -41,7 +41,7 @@ def run(delay_s: float, loss: float, seconds: float, fish: int = 3, seed: int = 
             r.ready.wait(10)
         relay = subprocess.Popen(
             [sys.executable, str(ROOT / "tests" / "wire_relay.py"), a, b, str(delay_s), str(loss), str(seed)],
-            stdout=subprocess.PIPE, text=True,
+            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
         )  # fmt: skip
         assert relay.stdout is not None and relay.stdout.readline().strip() == "relay ready"
         hub = Child("hub", ["hub", "--connect", a, "--mode", "realtime", "--min-fish", str(fish), "--duration",
@@ -51,8 +51,9 @@ def run(delay_s: float, loss: float, seconds: float, fish: int = 3, seed: int = 
         hub.popen.wait(seconds + 120)
         for c in agents:
             c.stop()
-        relay.terminate()
-        counts = relay.communicate(timeout=20)[0].strip().splitlines()[-1]
+        time.sleep(0.6)
+        relay.kill()  # a test helper: its last printed tally is what counts
+        counts = relay.communicate()[0].strip().splitlines()[-1]
         for r in routers:
             r.stop()
         summary = json.loads(summary_path.read_text())

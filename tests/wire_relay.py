@@ -37,7 +37,7 @@ def relay(a: str, b: str, delay_s: float, loss: float, seed: int, stop: threadin
     counts = {"relayed": 0, "dropped": 0}
     with client_session(a, "relay A") as sa, client_session(b, "relay B") as sb:
         remote = zenoh.Locality.REMOTE
-        block = zenoh.CongestionControl.BLOCK
+        drop = zenoh.CongestionControl.DROP  # a relay must never block: it is the lossy wire
         for key in DOWNSTREAM:
             sa.declare_subscriber(key, lambda s: inbox.put(("b", str(s.key_expr), s.payload.to_bytes())),
                                   allowed_origin=remote)  # fmt: skip
@@ -52,7 +52,11 @@ def relay(a: str, b: str, delay_s: float, loss: float, seed: int, stop: threadin
         pending: list[tuple[float, int, str, str, bytes]] = []
         order = 0
         print("relay ready", flush=True)
+        last_report = time.monotonic()
         while not stop.is_set():
+            if time.monotonic() - last_report > 0.5:
+                print(f"relay counts: {counts}", flush=True)  # the caller may SIGKILL it: the last line is the tally
+                last_report = time.monotonic()
             try:
                 side, key, payload = inbox.get(timeout=0.001)
                 if side == "token":
@@ -70,7 +74,7 @@ def relay(a: str, b: str, delay_s: float, loss: float, seed: int, stop: threadin
             now = time.monotonic()
             while pending and pending[0][0] <= now:
                 _, _, side, key, payload = heapq.heappop(pending)
-                (sb if side == "b" else sa).put(key, payload, congestion_control=block)
+                (sb if side == "b" else sa).put(key, payload, congestion_control=drop)
                 counts["relayed"] += 1
         for t in tokens.values():
             t.undeclare()
@@ -78,6 +82,9 @@ def relay(a: str, b: str, delay_s: float, loss: float, seed: int, stop: threadin
 
 
 if __name__ == "__main__":
+    import faulthandler
+
+    faulthandler.register(signal.SIGUSR1)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
