@@ -8,48 +8,10 @@ import sys
 import threading
 import time
 
-import pytest
+from procs import SHOAL
 
-from shoal.launch import free_endpoint
 from simhub.protocol import FishAction, SwarmState
 from simhub.transport import client_session
-
-SHOAL = [sys.executable, "-m", "shoal"]
-
-
-class _Proc:
-    def __init__(self, *args):
-        self.popen = subprocess.Popen([*SHOAL, *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        self.ready = threading.Event()
-        self.lines = []
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self):
-        for line in self.popen.stdout:
-            self.lines.append(line)
-            if line.strip().endswith("ready"):
-                self.ready.set()
-
-    def stop(self):
-        if self.popen.poll() is None:
-            self.popen.terminate()
-        return self.popen.wait(20)
-
-
-@pytest.fixture
-def swarm():
-    endpoint = free_endpoint()
-    procs = []
-
-    def start(*args):
-        p = _Proc(*args)
-        procs.append(p)
-        return p
-
-    assert start("router", "--listen", endpoint).ready.wait(15)
-    yield endpoint, start
-    for p in reversed(procs):
-        p.stop()
 
 
 def _watch(session, key, cls):

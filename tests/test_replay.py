@@ -5,7 +5,6 @@ import os
 import shutil
 import signal
 import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -13,12 +12,12 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 from mcap.writer import Writer
+from procs import SHOAL
 
 from replay.foxglove import SCENE_UPDATE, scene_update_schema
 from replay.info import info
 from replay.recording import read_recording
 from replay.verify import verify
-from shoal.launch import free_endpoint
 from simhub.errors import ShoalError
 from simhub.protocol import MESSAGE_TYPES, SwarmState, compile_schema, decode_any
 from simhub.transport import client_session
@@ -26,7 +25,6 @@ from simhub.transport import client_session
 GOLDEN = Path(__file__).parent / "golden"
 CLASSICAL = GOLDEN / "lockstep_3fish_classical.mcap"
 DEFAULT = GOLDEN / "lockstep_4fish_default.mcap"
-SHOAL = [sys.executable, "-m", "shoal"]
 
 
 @pytest.mark.parametrize("path", [CLASSICAL, DEFAULT], ids=lambda p: p.name)
@@ -166,42 +164,6 @@ def test_plot_writes_a_png_and_a_gif(tmp_path):
     assert out.returncode == 0, out.stderr
     assert (tmp_path / "p.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert (tmp_path / "p.gif").read_bytes()[:6] == b"GIF89a"
-
-
-class _Proc:
-    def __init__(self, *args):
-        self.popen = subprocess.Popen([*SHOAL, *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        self.ready = threading.Event()
-        self.lines = []
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self):
-        for line in self.popen.stdout:
-            self.lines.append(line)
-            if line.strip().endswith("ready"):
-                self.ready.set()
-
-    def stop(self, sig=signal.SIGTERM):
-        if self.popen.poll() is None:
-            self.popen.send_signal(sig)
-        return self.popen.wait(20)
-
-
-@pytest.fixture
-def swarm():
-    procs = []
-    endpoint = free_endpoint()
-
-    def start(*args):
-        p = _Proc(*args)
-        procs.append(p)
-        return p
-
-    router = start("router", "--listen", endpoint)
-    assert router.ready.wait(15)
-    yield endpoint, start
-    for p in reversed(procs):
-        p.stop()
 
 
 def test_play_republishes_a_recording_in_order_with_filters(swarm):

@@ -2,38 +2,17 @@
 
 import json
 import subprocess
-import sys
 import threading
 import time
 
 import pytest
+from procs import SHOAL, ShoalProc
 
 from shoal.launch import free_endpoint
 from simhub.errors import ShoalError
 from simhub.protocol import FishAction, FishObservation, HubStatus, SwarmState, cpg_parameters
 from simhub.security import make_keys
 from simhub.transport import client_session
-
-SHOAL = [sys.executable, "-m", "shoal"]
-
-
-class _Proc:
-    def __init__(self, *args):
-        self.popen = subprocess.Popen([*SHOAL, *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        self.ready = threading.Event()
-        self.lines = []
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self):
-        for line in self.popen.stdout:
-            self.lines.append(line)
-            if line.strip().endswith("ready"):
-                self.ready.set()
-
-    def stop(self):
-        if self.popen.poll() is None:
-            self.popen.terminate()
-        return self.popen.wait(20)
 
 
 @pytest.fixture
@@ -43,7 +22,7 @@ def secure_swarm(tmp_path):
     procs = []
 
     def start(*args):
-        p = _Proc(*args)
+        p = ShoalProc(*args)
         procs.append(p)
         return p
 
