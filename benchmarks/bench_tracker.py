@@ -31,7 +31,7 @@ from simhub import ModelConfig, Pool  # noqa: E402
 from simhub.camera import CameraConfig, TrackingScore, camera_frame  # noqa: E402
 from simhub.formation import Formation  # noqa: E402
 from simhub.protocol import CameraFrame, StartPoses  # noqa: E402
-from tracker.node import TrackerNode  # noqa: E402
+from tracker.node import TrackerNode, tracked_poses  # noqa: E402
 
 
 def offline(n: int, frames: int, camera: CameraConfig, seed: int = 0) -> dict:
@@ -47,8 +47,7 @@ def offline(n: int, frames: int, camera: CameraConfig, seed: int = 0) -> dict:
         t0 = time.perf_counter()
         node.tracker.step(detections)
         step_s.append(time.perf_counter() - t0)
-        node.frame_s.clear()
-        poses, _ = _poses_and_obs(node, k)
+        poses = tracked_poses(node.tracker.poses(), k, 0.0).to_dict()
         true_xy = {i: pool.xy_cm[0, i] for i in ids}
         score.add_raw(detections, truth, true_xy)
         score.add_poses(poses, true_xy, {i: float(pool.heading_rad[0, i]) for i in ids})
@@ -71,18 +70,6 @@ def offline(n: int, frames: int, camera: CameraConfig, seed: int = 0) -> dict:
         frame_ms_p99=float(np.percentile(frame_s, 99) * 1e3),
     )
     return out
-
-
-def _poses_and_obs(node: TrackerNode, k: int):
-    p = node.tracker.poses()
-    poses = {
-        "fish": list(p),
-        "xy_cm": [v[0].tolist() for v in p.values()],
-        "heading_rad": [v[1] for v in p.values()],
-        "covariance_xy_cm2": [[v[3][0, 0], v[3][0, 1], v[3][1, 1]] for v in p.values()],
-        "status": [v[4] for v in p.values()],
-    }
-    return poses, None
 
 
 def table3(seeds: list[int], steps: int, policy: str, heading_noise_rad: float = 0.1) -> dict:

@@ -141,9 +141,9 @@ def _verify_simulator(states: list[dict], observations: list[dict], info: dict, 
         replayed = sim.state(0.0, None, [])
         for name in ("xy_cm", "heading_rad"):
             for i, fish in enumerate(state["fish"]):
-                if replayed_value(replayed, name, i) != state[name][i]:
+                if getattr(replayed, name)[i] != state[name][i]:
                     verdict.diverge(check="simulator", step=k, fish=fish, field=name, recorded=state[name][i],
-                                    replayed=replayed_value(replayed, name, i))  # fmt: skip
+                                    replayed=getattr(replayed, name)[i])  # fmt: skip
                     return
         verdict.checked["states"] += 1
         recorded_obs = obs_by_step.get(k, {})
@@ -164,8 +164,3 @@ def _verify_simulator(states: list[dict], observations: list[dict], info: dict, 
             break
         sim.advance({fish: a for fish, a in zip(state["fish"], state["action"], strict=True) if a != -1})
         expected_step = k + 1
-
-
-def replayed_value(state, name: str, i: int):
-    """One fish's value of a SwarmState field."""
-    return getattr(state, name)[i]

@@ -81,6 +81,8 @@ class Pool:
         self.radius_cm = np.full(self.n_envs, formation.radius_cm if formation else np.nan)
         self.expected_cm = np.zeros((self.n_envs, self.n_fish, self.n_fish))
         self._ring = None
+        if formation is not None:
+            self._refresh_formation()  # expected distances and ring order are known before the first reset
         self.seeds = np.asarray(seed, dtype=np.uint64) + np.arange(self.n_envs, dtype=np.uint64)
         self.episode = np.zeros(self.n_envs, dtype=np.uint64)
         self.step_count = np.zeros(self.n_envs, dtype=np.int64)

@@ -130,7 +130,6 @@ def evaluate_poses(
 ) -> EpisodeResult:
     """An EpisodeResult from true poses (T+1, N, 2) and (T+1, N) under one formation, e.g. from a recording."""
     pool = Pool(formation.n_fish, formation=formation, task=task)  # for its expected distances and ring order
-    pool._refresh_formation()
     t = len(xy_cm)
     ring = None if pool._ring is None else np.broadcast_to(pool._ring, (t, *pool._ring.shape[1:]))
     err = step_errors(

@@ -665,11 +665,8 @@ def publish_formation(
             except (queue.Empty, MessageError):
                 continue
             f = state.formation
-            fits = slots_rad is None or len(slots_rad) == len(state.fish)
-            if (
-                f["radius_cm"] == spec.radius_cm
-                and f["centre_cm"] == spec.centre_cm
-                and (not fits or slots_rad is None or f["slots_rad"] == slots_rad)
-            ):
+            # slots that do not fit the fish count are replaced by equal spacing: only radius and centre show
+            slots_shown = slots_rad is None or len(slots_rad) != len(state.fish) or f["slots_rad"] == slots_rad
+            if f["radius_cm"] == spec.radius_cm and f["centre_cm"] == spec.centre_cm and slots_shown:
                 return state.step
     return None

@@ -638,11 +638,6 @@ def compile_schema(schema: dict) -> Checker:
     return check_all
 
 
-def check(value: Any, schema: dict, path: str = "$") -> None:
-    """Check `value` against `schema`; MessageError('schema') naming the first bad field if it does not fit."""
-    compile_schema(schema)(value, path)
-
-
 def all_schemas() -> dict[str, dict]:
     """Every message type's JSON Schema, by type name."""
     return {name: cls.json_schema() for name, cls in MESSAGE_TYPES.items()}

@@ -12,7 +12,7 @@ from simhub import ModelConfig, Pool
 from simhub.camera import CameraConfig, TrackingScore, camera_frame
 from simhub.formation import Formation
 from simhub.protocol import CameraFrame, StartPoses
-from tracker.node import TrackerNode, read_detections
+from tracker.node import TrackerNode, read_detections, tracked_poses
 from tracker.tracker import Tracker, TrackerConfig
 
 SHOAL = [sys.executable, "-m", "shoal"]
@@ -31,17 +31,8 @@ def closed_loop(n: int, steps: int, camera: CameraConfig, seed: int = 0):
         tracker.step(detections)
         true_xy = {i: pool.xy_cm[0, i] for i in ids}
         score.add_raw(detections, truth, true_xy)
-        p = tracker.poses()
-        score.add_poses(
-            {
-                "fish": list(p),
-                "xy_cm": [v[0].tolist() for v in p.values()],
-                "heading_rad": [v[1] for v in p.values()],
-                "covariance_xy_cm2": [[v[3][0, 0], v[3][0, 1], v[3][1, 1]] for v in p.values()],
-                "status": [v[4] for v in p.values()],
-            },
-            true_xy, {i: float(pool.heading_rad[0, i]) for i in ids},
-        )  # fmt: skip
+        poses = tracked_poses(tracker.poses(), k, 0.0).to_dict()
+        score.add_poses(poses, true_xy, {i: float(pool.heading_rad[0, i]) for i in ids})
         obs = pool.step(policy.act(obs)).obs
     return score.summary(), tracker
 

@@ -38,6 +38,15 @@ from tracker.tracker import Tracker, TrackerConfig
 log = logging.getLogger("shoal.tracker")
 
 
+def tracked_poses(poses: dict, frame: int, stamp: float) -> TrackedPoses:
+    """A `Tracker.poses()` result as the TrackedPoses message of a frame."""
+    v = poses.values()
+    return TrackedPoses(
+        frame, stamp, list(poses), [p[0].tolist() for p in v], [p[1] for p in v], [p[2] for p in v],
+        [[p[3][0, 0], p[3][0, 1], p[3][1, 1]] for p in v], [p[4] for p in v],
+    )  # fmt: skip
+
+
 class TrackerNode:
     """A Tracker plus the formation in force: frames in, (TrackedPoses, observations) out; no network."""
 
@@ -82,7 +91,6 @@ class TrackerNode:
             angles = preset_slots("equal", len(fish)) if slots is None else np.asarray(slots)
             formation = Formation(spec.radius_cm, tuple(angles), tuple(spec.centre_cm))
             self._pool = Pool(len(fish), formation=formation, task=self.task, fish_ids=fish)
-            self._pool._refresh_formation()
             self._pool_key = key
         assert self._pool is not None
         return self._pool
@@ -93,11 +101,7 @@ class TrackerNode:
         self.tracker.step(frame.detections)
         poses = self.tracker.poses()
         now = time.time()
-        tracked = TrackedPoses(
-            frame.frame, now, list(poses), [p[0].tolist() for p in poses.values()], [p[1] for p in poses.values()],
-            [p[2] for p in poses.values()], [[p[3][0, 0], p[3][0, 1], p[3][1, 1]] for p in poses.values()],
-            [p[4] for p in poses.values()],
-        )  # fmt: skip
+        tracked = tracked_poses(poses, frame.frame, now)
         seen = [f for f, p in poses.items() if p[4] != "lost"]
         observations: list[FishObservation] = []
         if len(seen) >= 2:

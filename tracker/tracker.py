@@ -146,18 +146,6 @@ class Track:
             out[rows] = np.einsum("di,ij,dj->d", r, np.linalg.inv(s), r) / gate
         return out
 
-    def cost(self, detection: dict) -> float:
-        """Mahalanobis distance to a detection over its gate (<= 1 passes)."""
-        f = self.filter
-        with_heading = detection["heading_rad"] is not None
-        h = _H3 if with_heading else _H2
-        z = np.array(
-            [detection["x_cm"], detection["y_cm"], detection["heading_rad"] or 0.0][: 3 if with_heading else 2]
-        )
-        s = h @ f.P @ h.T + f.R[: len(z), : len(z)]
-        r = _residual(z, h @ f.x)
-        return float(r @ np.linalg.solve(s, r)) / (GATE_3 if with_heading else GATE_2)
-
     def update(self, detection: dict) -> None:
         """Fold one detection into the filter."""
         f = self.filter
