@@ -15,7 +15,6 @@ import time
 
 import numpy as np
 
-from agents.policy_file import NumpyPolicy
 from simhub.errors import ShoalError
 from simhub.observation import OBS_LAYOUT_VERSION
 from simhub.protocol import SAFE_STOP, FishAction, FishObservation, Keys, MessageError, cpg_parameters
@@ -38,7 +37,7 @@ class FishController:
         self.fish_id = int(fish_id)
         self.policy = policy
         self.last_step = -1
-        self._takes_ids = isinstance(policy, NumpyPolicy)  # a learned policy picks its stream by fish id
+        self._takes_ids = getattr(policy, "takes_fish_ids", False)  # e.g. a learned policy picks its stream by id
 
     def on_observation(self, msg: FishObservation) -> FishAction:
         """The action answering `msg`; MessageError if it is another fish's, stale, or of another layout."""

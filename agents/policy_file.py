@@ -59,6 +59,9 @@ def _dense_stack(x: np.ndarray, layers: list[tuple[np.ndarray, np.ndarray]], per
 class NumpyPolicy:
     """A trained policy run with numpy alone: `act` maps (..., N, 11) observations to (..., N) actions."""
 
+    takes_fish_ids = True
+    """`act` takes the fish ids: fish i uses stream i mod n_streams."""
+
     def __init__(self, weights: PolicyWeights, meta: dict) -> None:
         if weights.head not in HEADS:
             raise ShoalError(f"policy head must be one of {', '.join(HEADS)}, got {weights.head!r}")

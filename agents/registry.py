@@ -8,20 +8,26 @@ from __future__ import annotations
 from pathlib import Path
 
 from agents.classical import ClassicalController
+from agents.explore import ExploringController
 from agents.policy_file import NumpyPolicy, load_policy_file
 from simhub.errors import ShoalError
 
 POLICY_DIR = Path(__file__).parent / "policies"
 DEFAULT_POLICY = POLICY_DIR / "default.npz"
 """The shipped C2VDN policy (how it was made: agents/policies/README.md)."""
-POLICY_NAMES = ("classical", "default")
+POLICY_NAMES = ("classical", "default", "explore")
 """Names `load_policy` resolves; anything else is read as a path to a policy file."""
 
 
-def load_policy(name_or_path: str | Path, perceptual_radius_cm: float = 40.0) -> ClassicalController | NumpyPolicy:
-    """'classical', 'default' (the shipped C2VDN policy), or the path of a policy file (.npz)."""
+def load_policy(
+    name_or_path: str | Path, perceptual_radius_cm: float = 40.0
+) -> ClassicalController | ExploringController | NumpyPolicy:
+    """'classical', 'default' (the shipped C2VDN policy), 'explore' (classical with held random
+    actions, for recording motion data), or the path of a policy file (.npz)."""
     if name_or_path == "classical":
         return ClassicalController(perceptual_radius_cm=perceptual_radius_cm)
+    if name_or_path == "explore":
+        return ExploringController(classical=ClassicalController(perceptual_radius_cm=perceptual_radius_cm))
     if name_or_path == "default":
         return load_policy_file(DEFAULT_POLICY)
     path = Path(name_or_path)

@@ -53,7 +53,7 @@ class TrainSettings:
     slot_sampling: str = "random_arcs"
     """Formation drawn per episode: 'random_arcs' (so a 3-fish policy meets the spacings of 4 and 10) or 'fixed'."""
     dynamics: str = "table"
-    """Fish model dynamics ('table' or 'cpg')."""
+    """Fish model dynamics: 'table', 'cpg', 'reference' or 'learned:MODEL' (simhub.dynamics)."""
     reward_from: str = "observed"
     """Reward from the fish's observation ('observed', the paper) or from true poses ('true')."""
     obs_smoothing: float = 1.0

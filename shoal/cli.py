@@ -37,12 +37,30 @@ def _slots(text: str) -> str | list[float]:
         ) from None
 
 
+def _dynamics(text: str) -> str:
+    """A --dynamics value: table, cpg, reference or learned:MODEL (an existing F_s model file)."""
+    from simhub.dynamics import parse_dynamics
+
+    try:
+        kind, path = parse_dynamics(text)
+    except ShoalError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return text if path is None else f"learned:{path.resolve()}"  # child processes and recordings get a full path
+
+
+POLICY_HELP = "default (shipped C2VDN), classical, explore (for recording motion data) or a policy file"
+DYNAMICS_HELP = (
+    "fish model: table (Table I, default), cpg (CPG transients), reference (the reference robot) "
+    "or learned:MODEL (a fitted F_s)"
+)
+
+
 def _add_sim_arguments(p: argparse.ArgumentParser, fish: int, steps: int, radius: float | None) -> None:
-    from simhub.config import DIRECTIONS, DYNAMICS, NEIGHBOURS
+    from simhub.config import DIRECTIONS, NEIGHBOURS
 
     p.add_argument("--fish", type=int, default=fish, help=f"number of fish, >= 2 (default {fish})")
     p.add_argument(
-        "--policy", default="classical", help="classical (default), default (shipped C2VDN) or a policy file"
+        "--policy", default="classical", help="classical (default), default (shipped C2VDN), explore or a policy file"
     )
     p.add_argument("--steps", type=int, default=steps, help=f"steps of 1/25 s (default {steps})")
     p.add_argument("--seed", type=int, default=0, help="seed of the episode start and the noise (default 0)")
@@ -62,7 +80,7 @@ def _add_sim_arguments(p: argparse.ArgumentParser, fish: int, steps: int, radius
         "isosceles_right, right_30_60, or slot angles in degrees, e.g. 0,90,180",
     )
     p.add_argument("--direction", choices=DIRECTIONS, default="ccw", help="travel direction (default ccw)")
-    p.add_argument("--dynamics", choices=DYNAMICS, default="table", help="Table I at once, or via CPG transients")
+    p.add_argument("--dynamics", type=_dynamics, default="table", help=DYNAMICS_HELP)
     p.add_argument("--neighbours", choices=NEIGHBOURS, default="nearest", help="two nearest (paper) or ring order")
     p.add_argument("--json", action="store_true", help='print {"results": [ROW, ROW]}')
     p.add_argument("--plot", metavar="PNG", help="write trajectories and errors over time to this PNG")
@@ -268,10 +286,10 @@ def cmd_launch(args: argparse.Namespace) -> int:
         source=args.source,
         secure=args.secure,
         respawn=args.respawn,
-        hub_args=[
+        hub_args=["--dynamics", args.dynamics] + ([
             "--miss-rate", str(args.miss_rate), "--false-positive-rate", str(args.false_positive_rate),
             "--heading-noise", str(args.heading_noise),
-        ] if args.source == "tracker" else [],
+        ] if args.source == "tracker" else []),
         tracker_args=["--heading-noise", str(args.heading_noise)] if args.source == "tracker" else [],
     )  # fmt: skip
     summary = launch(settings)
@@ -355,6 +373,38 @@ def cmd_record(args: argparse.Namespace) -> int:
     with client_session(args.connect, "shoal record", args.config) as session:
         summary = run_recorder(session, args.output, args.namespace, args.keys, meta, stop)
     print(f"recorded {summary['messages']} messages on {summary['channels']} channels to {args.output}", flush=True)
+    return 0
+
+
+def cmd_dynamics(args: argparse.Namespace) -> int:
+    """F_s: fit it from recordings, or report a fitted model."""
+    if args.dynamics_command is None:
+        raise ShoalError("dynamics needs a subcommand: fit RECORDINGS -o MODEL, or report MODEL")
+    if args.dynamics_command == "fit":
+        _torch_module("torch", "dynamics fit")
+        from replay.dynamics import FitSettings, fit, format_report
+
+        settings = FitSettings(
+            inputs=args.inputs, poses=args.poses, pool_cm=tuple(args.pool), wall_margin_cm=args.wall_margin,
+            min_samples=args.min_samples, epochs=args.epochs, seed=args.seed,
+        )  # fmt: skip
+        report = fit(args.recordings, args.output, settings, progress=not args.json)
+        print(json.dumps(report) if args.json else format_report(report))
+        if not args.json:
+            print(f"model {args.output}; use it with --dynamics learned:{args.output}")
+        return 0
+    from replay.dynamics import format_report, plot_report
+    from simhub.dynamics import load_fs_model
+
+    model = load_fs_model(args.model)
+    if args.json:
+        print(json.dumps(model.meta["report"]))
+    else:
+        print(format_report(model.meta["report"]))
+    plot = args.plot or str(Path(args.model).with_suffix(".png"))
+    plot_report(model, plot)
+    if not args.json:
+        print(f"plot {plot}")
     return 0
 
 
@@ -481,11 +531,12 @@ def cmd_eval(args: argparse.Namespace) -> int:
     """The paper's scalability experiment for one policy."""
     from agents import load_policy
     from agents.evaluate import evaluate, format_rows
+    from agents.registry import POLICY_NAMES
     from simhub import ModelConfig, TaskConfig
 
     task = TaskConfig(neighbours=args.neighbours)
     policy = load_policy(args.policy, perceptual_radius_cm=task.perceptual_radius_cm)
-    name = args.policy if args.policy in ("classical", "default") else getattr(policy, "name", args.policy)
+    name = args.policy if args.policy in POLICY_NAMES else getattr(policy, "name", args.policy)
     rows = evaluate(
         policy,
         name,
@@ -543,7 +594,7 @@ def _add_runtime_parsers(sub) -> None:
     hub.add_argument("--stale-steps", type=int, default=5, help="realtime: oldest usable action, in steps")
     hub.add_argument("--radius", type=float, default=80.0, help="R_C in cm (default 80)")
     hub.add_argument("--slots", type=_slots, default="equal", help="starting formation, as for `shoal sim`")
-    hub.add_argument("--dynamics", choices=("table", "cpg"), default="table", help="fish model dynamics")
+    hub.add_argument("--dynamics", type=_dynamics, default="table", help=DYNAMICS_HELP)
     hub.add_argument("--output", choices=("observations", "detections"), default="observations",
                      help="publish each fish's observation (default), or camera frames for a tracker")  # fmt: skip
     hub.add_argument("--on-leave", choices=("remove", "stop"), default="remove",
@@ -560,14 +611,14 @@ def _add_runtime_parsers(sub) -> None:
 
     agent = sub.add_parser("agent", help="one fish's controller process (numpy + zenoh, no torch)")
     agent.add_argument("--id", type=int, required=True, help="fish id, unique in the swarm")
-    agent.add_argument("--policy", default="default", help="default (shipped C2VDN), classical or a policy file")
+    agent.add_argument("--policy", default="default", help=POLICY_HELP)
     agent.add_argument("--watchdog", type=float, default=1.0, help="seconds without observation before safe stop")
     connect_options(agent)
     agent.set_defaults(func=cmd_agent)
 
     launch = sub.add_parser("launch", help="router, hub and N agent processes; a summary at the end")
     launch.add_argument("--fish", type=int, default=3, help="agent processes (default 3)")
-    launch.add_argument("--policy", default="default", help="default (shipped C2VDN), classical or a policy file")
+    launch.add_argument("--policy", default="default", help=POLICY_HELP)
     launch.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep", help="default lockstep")
     launch.add_argument("--steps", type=int, help="steps to run")
     launch.add_argument("--duration", type=float, help="seconds to run")
@@ -580,6 +631,7 @@ def _add_runtime_parsers(sub) -> None:
     launch.add_argument("--deadline", type=float, default=1.0, help="lockstep action deadline in s (default 1)")
     launch.add_argument("--watchdog", type=float, default=1.0, help="agent watchdog in s (default 1)")
     launch.add_argument("--plot", help="PNG of the run")
+    launch.add_argument("--dynamics", type=_dynamics, default="table", help=DYNAMICS_HELP)
     launch.add_argument("--source", choices=("hub", "tracker"), default="hub",
                         help="observations from the hub (default) or from a tracker fed by the camera")  # fmt: skip
     launch.add_argument("--miss-rate", type=float, default=0.05, help="with --source tracker: missed detections")
@@ -644,6 +696,27 @@ def _add_runtime_parsers(sub) -> None:
     r_recover.add_argument("-o", "--output", required=True, help="MCAP file to write")
     rp.set_defaults(func=cmd_replay)
 
+    dyn = sub.add_parser("dynamics", help="F_s: fit the fish's motion model from recordings; report it")
+    dsub = dyn.add_subparsers(dest="dynamics_command", metavar="SUBCOMMAND", parser_class=_Parser)
+    d_fit = dsub.add_parser("fit", help="fit F_s (2 x 128, torch) from MCAP recordings; write a numpy model file")
+    d_fit.add_argument("recordings", nargs="+", help="MCAP recordings with the fish's actions and poses")
+    d_fit.add_argument("-o", "--output", required=True, help="model file to write (.npz)")
+    d_fit.add_argument("--inputs", choices=("cpg-state", "command"), default="cpg-state",
+                       help="F_s input: the CPG's R, X reached in the step (default) or the commanded ones")
+    d_fit.add_argument("--poses", choices=("auto", "states", "tracker"), default="auto",
+                       help="true poses (swarm states) or the tracker's; auto: states if recorded")
+    d_fit.add_argument("--pool", type=float, nargs=2, default=(300.0, 200.0), metavar=("W", "H"), help="pool, cm")
+    d_fit.add_argument("--wall-margin", type=float, default=5.0, help="drop steps this close to a wall, cm")
+    d_fit.add_argument("--min-samples", type=int, default=50, help="fewest training samples per action (50)")
+    d_fit.add_argument("--epochs", type=int, default=300, help="passes over the samples (default 300)")
+    d_fit.add_argument("--seed", type=int, default=0, help="seed of the fit (default 0)")
+    d_fit.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    d_report = dsub.add_parser("report", help="print and plot predicted against measured motion for the 15 actions")
+    d_report.add_argument("model", help="an F_s model file")
+    d_report.add_argument("--plot", help="PNG to write (default: the model's path with .png)")
+    d_report.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    dyn.set_defaults(func=cmd_dynamics)
+
     keys = sub.add_parser("keys", help="per-fish credentials and the router's access control (for --secure)")
     keys.add_argument("--fish", type=int, required=True, help="fish ids 0..N-1 get a credential each")
     keys.add_argument("-o", "--output", required=True, help="folder to write them to")
@@ -666,7 +739,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.set_defaults(func=cmd_sim)
     demo = sub.add_parser("demo", help="the main job: launch 4 agent processes on R_C = 80 cm for 1500 steps")
     demo.add_argument("--fish", type=int, default=4, help="number of fish (default 4)")
-    demo.add_argument("--policy", default="default", help="default (shipped C2VDN), classical or a policy file")
+    demo.add_argument("--policy", default="default", help=POLICY_HELP)
     demo.add_argument("--steps", type=int, default=1500, help="lockstep steps of 1/25 s (default 1500)")
     demo.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     demo.add_argument("--radius", type=float, default=80.0, help="R_C in cm (default 80)")
@@ -690,18 +763,18 @@ def build_parser() -> argparse.ArgumentParser:
         default="random_arcs",
         help="random slot arcs per episode (default) or equal spacing",
     )
-    train.add_argument("--dynamics", choices=("table", "cpg"), default="table", help="fish model dynamics")
+    train.add_argument("--dynamics", type=_dynamics, default="table", help=DYNAMICS_HELP)
     train.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a hyperparameter, e.g. gamma=0.99")
     train.set_defaults(func=cmd_train)
 
     ev = sub.add_parser("eval", help="the paper's scalability experiment: K episodes on 4 and 10 fish")
-    ev.add_argument("--policy", default="default", help="default (shipped C2VDN), classical or a policy file")
+    ev.add_argument("--policy", default="default", help=POLICY_HELP)
     ev.add_argument("--fish", type=int, action="append", help="fish count, repeatable (default 4 and 10)")
     ev.add_argument("--radius", type=float, default=80.0, help="R_C in cm (default 80)")
     ev.add_argument("--episodes", type=int, default=10, help="episodes per fish count (default 10)")
     ev.add_argument("--steps", type=int, default=1500, help="steps per episode (default 1500 = 60 s)")
     ev.add_argument("--seed", type=int, default=0, help="seed of the first episode (default 0)")
-    ev.add_argument("--dynamics", choices=("table", "cpg"), default="table", help="fish model dynamics")
+    ev.add_argument("--dynamics", type=_dynamics, default="table", help=DYNAMICS_HELP)
     ev.add_argument("--neighbours", choices=("nearest", "ring"), default="nearest", help="neighbour rule")
     ev.add_argument("--json", action="store_true", help='print {"results": [ROW, ...]}')
     ev.set_defaults(func=cmd_eval)

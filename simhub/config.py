@@ -6,15 +6,17 @@ it does not (docs/model.md says why for each). Both dataclasses validate themsel
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from simhub.actions import STEP_HZ
 from simhub.cpg import ZETA_R_PER_S, ZETA_X_PER_S
+from simhub.dynamics import ReferenceRobot, parse_dynamics
 from simhub.errors import ShoalError, require_choice, require_non_negative, require_positive
 
-DYNAMICS = ("table", "cpg")
+DYNAMICS = ("table", "cpg", "reference", "learned:MODEL")
+"""--dynamics values: learned:MODEL names an F_s model file (simhub.dynamics)."""
 MOTION_NOISE_DIRECTIONS = ("uniform", "along_heading")
 WALLS = ("clamp", "none")
 NEIGHBOURS = ("nearest", "ring")
@@ -29,7 +31,8 @@ class ModelConfig:
     """The simulated fish and pool: kinematics, CPG transients, noise, walls."""
 
     dynamics: str = "table"
-    """'table': Table I's motion applies at once; 'cpg': it is reached through first-order CPG transients."""
+    """'table': Table I at once; 'cpg': via first-order CPG transients; 'reference': the reference robot;
+    'learned:PATH': a fitted F_s (simhub.dynamics)."""
     step_hz: float = STEP_HZ
     """Control steps per second."""
     left_turn_negative: bool = True
@@ -58,9 +61,11 @@ class ModelConfig:
     """Pool extent along y."""
     walls: str = "clamp"
     """'clamp': a fish's position is held inside the pool (it slides along a wall); 'none': open water."""
+    reference: ReferenceRobot = field(default_factory=ReferenceRobot)
+    """The reference robot's parameters ('reference' dynamics)."""
 
     def __post_init__(self) -> None:
-        require_choice("dynamics", self.dynamics, DYNAMICS)
+        parse_dynamics(self.dynamics)
         require_choice("walls", self.walls, WALLS)
         require_choice("motion_noise_direction", self.motion_noise_direction, MOTION_NOISE_DIRECTIONS)
         for name in ("step_hz", "zeta_r_per_s", "zeta_x_per_s", "pool_width_cm", "pool_height_cm"):

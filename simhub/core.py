@@ -5,7 +5,8 @@ Training uses large B; the hub uses B = 1. Both run this one copy of the physics
     heading(k+1) = heading(k) + dpsi(a) + e_M,heading
     p(k+1)       = p(k) + delta_p(a) [cos, sin](heading(k) + dpsi(a) / 2) + e_M,position
 
-then walls. Observations come from observed poses p~ = p + e_O through `simhub.observation`.
+with delta_p(a), dpsi(a) from `simhub.dynamics` (Table I, CPG lags, the reference robot or a
+fitted F_s), then walls. Observations come from observed poses p~ = p + e_O through `simhub.observation`.
 All noise is drawn from `simhub.noise`, keyed by (seed, episode, step, fish id, channel).
 """
 
@@ -16,8 +17,9 @@ from typing import NamedTuple
 import numpy as np
 
 from simhub import noise
-from simhub.actions import DELTA_ALPHA_TABLE_RAD, DELTA_P_CM, STOP, heading_change_rad, validate_actions
+from simhub.actions import STOP, validate_actions
 from simhub.config import ModelConfig, TaskConfig
+from simhub.dynamics import make_dynamics
 from simhub.errors import ShoalError, require_finite
 from simhub.formation import POOL_CENTRE_CM, Formation, preset_slots, ring_neighbours, validate_n_fish
 from simhub.geometry import TWO_PI, wrap_angle
@@ -66,7 +68,7 @@ class Pool:
         self._motion_lanes = noise.lane_keys(self.fish_ids, _MOTION_CHANNELS)
         self._reset_lanes = noise.lane_keys(self.fish_ids, _RESET_CHANNELS)
         self._radius_lane = noise.lane_keys(np.array([noise.EPISODE_LANE]), (0,))
-        self._dpsi_table = heading_change_rad(DELTA_ALPHA_TABLE_RAD, self.model.left_turn_negative)
+        self.dynamics = make_dynamics(self.model)
         self._fixed_formation = formation
         if formation is not None:
             self._check_formation(formation)
@@ -88,8 +90,8 @@ class Pool:
         self.step_count = np.zeros(self.n_envs, dtype=np.int64)
         self.xy_cm = np.zeros((self.n_envs, self.n_fish, 2))
         self.heading_rad = np.zeros((self.n_envs, self.n_fish))
-        self.motion_state = np.zeros((self.n_envs, self.n_fish, 2))
-        """CPG-transient state (delta_p cm, dpsi rad per step) reached so far ('cpg' dynamics)."""
+        self.motion_state = self.dynamics.initial_state((self.n_envs, self.n_fish))
+        """Per-fish state of the dynamics (simhub.dynamics): transient speed and turn, or the CPG's R and X."""
         self.observed_xy_cm = np.zeros_like(self.xy_cm)
         self.observed_heading_rad = np.zeros_like(self.heading_rad)
         self.obs = np.zeros((self.n_envs, self.n_fish, 11))
@@ -168,7 +170,7 @@ class Pool:
         rho = self.radius_cm[:, None] - d_i
         self.xy_cm = self.centre_cm[:, None, :] + rho[..., None] * np.stack([np.cos(theta), np.sin(theta)], axis=-1)
         self.heading_rad = wrap_angle(theta + s * 0.5 * np.pi + alpha_i)
-        self.motion_state = np.zeros((self.n_envs, self.n_fish, 2))
+        self.motion_state = self.dynamics.initial_state((self.n_envs, self.n_fish))
         self._apply_walls()
         self._observe()
         return self.obs
@@ -206,7 +208,7 @@ class Pool:
         """Apply one action index per fish, (B, N), advance 1/25 s, and observe.
 
         STOP (-1) is the safe action: the fish's commanded motion is zero and, not swimming, it
-        gets no motion error; with 'cpg' dynamics it glides to rest through the transient.
+        gets no motion error; with transient dynamics it glides to rest through the lag.
         """
         if not self._episodes_started:
             raise ShoalError("step() before reset(): call reset() or set_poses() first")
@@ -214,10 +216,7 @@ class Pool:
         if a.shape != (self.n_envs, self.n_fish):
             raise ShoalError(f"actions must have shape {(self.n_envs, self.n_fish)}, got {a.shape}")
         stopped = a == STOP
-        delta_p = np.where(stopped, 0.0, DELTA_P_CM[a])
-        dpsi = np.where(stopped, 0.0, self._dpsi_table[a])
-        if self.model.dynamics == "cpg":
-            delta_p, dpsi = self._cpg_transient(delta_p, dpsi)
+        delta_p, dpsi, self.motion_state = self.dynamics.motion(a, self.motion_state)
         m = self.model
         course = self.heading_rad + 0.5 * dpsi
         along = course if m.motion_noise_direction == "along_heading" else None
@@ -238,22 +237,6 @@ class Pool:
         else:
             r = reward(self.true_observation())
         return StepResult(self.obs, r, self.step_count >= self.task.episode_steps)
-
-    def _cpg_transient(self, delta_p: np.ndarray, dpsi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Mean motion over the step while speed follows amplitude (zeta_r) and turn rate offset (zeta_x).
-
-        Each follows a first-order lag towards the new action's Table-I value; the motion of
-        the step is the lag's exact mean over the step, and the state moves to its end value.
-        """
-        dt = self.model.dt_s
-        rates = np.array([self.model.zeta_r_per_s, self.model.zeta_x_per_s])
-        decay = np.exp(-rates * dt)
-        mean_weight = (1.0 - decay) / (rates * dt)
-        target = np.stack([delta_p, dpsi], axis=-1)
-        previous = self.motion_state
-        mean = target + (previous - target) * mean_weight
-        self.motion_state = target + (previous - target) * decay
-        return mean[..., 0], mean[..., 1]
 
     def _noise(
         self, lanes: np.ndarray, mean_cm: float, std_cm: float, along_rad: np.ndarray | None = None

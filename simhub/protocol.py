@@ -347,7 +347,7 @@ class HubStatus(Message):
         "seed": _integer("seed of the run", minimum=0, maximum=2**63 - 1),
         "step": _STEP,
         "hz": _number("control rate", exclusiveMinimum=0),
-        "dynamics": {"type": "string", "maxLength": 64},
+        "dynamics": {"type": "string", "maxLength": 1024},
         "fish": _array(_FISH_ID, "fish in the pool", 0, MAX_FISH),
         "rejected": {
             "type": "object",

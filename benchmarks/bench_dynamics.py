@@ -1,0 +1,197 @@
+"""Issue 8: record the reference robot, fit F_s, train C2VDN on three models, evaluate all on the robot.
+
+    python benchmarks/bench_dynamics.py --out runs/dynamics
+
+Every stage is the documented command sequence (docs/dynamics.md), run as real processes:
+  1. shoal launch --policy explore --dynamics reference --record OUT/reference.mcap
+  2. shoal dynamics fit OUT/reference.mcap -o OUT/fs.npz;  shoal dynamics report OUT/fs.npz --plot
+  3. F_s's one-step error against the robot's noise-free motion on the held-out steps (this script)
+  4. shoal train --algo c2vdn --dynamics {table | learned:OUT/fs.npz | reference}, per seed
+  5. shoal eval --dynamics reference for each policy
+A stage whose output exists is not run again (an interrupted run continues). Results go to
+docs/runtime/dynamics.json and the plot to docs/transfer.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from datetime import date
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+ERROR_KEYS = ("err_t", "err_f", "err_t_rms", "err_f_rms")
+ARMS = {"table": "table", "fitted": None, "reference": "reference"}
+"""Training model per arm: (a) Table I, (b) the fitted F_s (filled in at run time), (c) the robot itself."""
+
+
+def shoal(*args: str, capture: bool = True) -> str:
+    """Run one shoal command; its stdout (the JSON it prints)."""
+    out = subprocess.run([sys.executable, "-m", "shoal", *args], check=True, text=True,
+                         stdout=subprocess.PIPE if capture else None)  # fmt: skip
+    return out.stdout if capture else ""
+
+
+def true_one_step_error(recording: Path, model_path: Path) -> dict:
+    """F_s against the reference robot's noise-free motion on the fit's own held-out samples."""
+    from replay.dynamics import FitSettings, motion_samples
+    from replay.recording import read_recording
+    from simhub.config import ModelConfig
+    from simhub.dynamics import fs_model, make_dynamics
+
+    model = fs_model(model_path)
+    samples, _ = motion_samples([recording], FitSettings(inputs=model.inputs))
+    robot = make_dynamics(ModelConfig(dynamics="reference"))
+    states = read_recording(recording).of_type("shoal.SwarmState")
+    truth: dict = {}
+    for fish in sorted({f for s in states for f in s["fish"]}):
+        state = robot.initial_state((1, 1))
+        for s in states:
+            if fish in s["fish"] and s["action"] is not None:
+                a = np.array([[s["action"][s["fish"].index(fish)]]])
+                delta_p, dpsi, state = robot.motion(a, state)
+                truth[(fish, s["step"])] = (float(delta_p[0, 0]), float(dpsi[0, 0]))
+    test = samples.held_out
+    predicted = model.predict(samples.inputs[test])
+    true = np.array([truth[(int(f), int(k))] for _, f, k in samples.key[test]])
+    dp_err = predicted[:, 0] - true[:, 0]
+    dpsi_err = predicted[:, 1] - true[:, 1]
+    # One-step position error from the same pose: the two chords along their own mean headings.
+    chord = lambda d, h: d[:, None] * np.stack([np.cos(h / 2), np.sin(h / 2)], axis=1)  # noqa: E731
+    pos_err = np.linalg.norm(chord(predicted[:, 0], predicted[:, 1]) - chord(true[:, 0], true[:, 1]), axis=1)
+    cfg = ModelConfig()
+    return {
+        "held_out_samples": int(test.sum()),
+        "rms_delta_p_error_cm": float(np.sqrt(np.mean(dp_err**2))),
+        "rms_dpsi_error_rad": float(np.sqrt(np.mean(dpsi_err**2))),
+        "rms_position_error_cm": float(np.sqrt(np.mean(pos_err**2))),
+        "p99_position_error_cm": float(np.percentile(pos_err, 99)),
+        "e_m_mean_cm": cfg.motion_noise_mean_cm,
+        "e_m_rms_cm": float(np.sqrt(cfg.motion_noise_mean_cm**2 + cfg.motion_noise_std_cm**2)),
+        "e_m_heading_std_rad": cfg.motion_heading_noise_std_rad,
+    }
+
+
+def steady(rows: list[dict]) -> dict:
+    """The 4-fish steady-window row of an eval's JSON."""
+    return next(r for r in rows if r["window"] == "steady")
+
+
+def plot(results: dict, out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = {"table": "(a) Table I", "fitted": "(b) fitted F_s", "reference": "(c) reference robot"}
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for ax, key, unit in ((axes[0], "err_t", "err_t (cm^2)"), (axes[1], "err_f", "err_f (cm^2)")):
+        for i, arm in enumerate(labels):
+            values = [s[key] for s in results["arms"][arm]["seeds"]]
+            ax.bar(i, np.mean(values), 0.6, color=f"C{i}", alpha=0.6)
+            ax.plot([i] * len(values), values, "ko", ms=4)
+        ax.set_xticks(range(3), list(labels.values()), fontsize=9)
+        ax.set_ylabel(unit + ", steady, on the reference robot")
+        ax.grid(alpha=0.3, axis="y")
+    fig.suptitle(
+        f"C2VDN trained on three models, evaluated on the reference robot "
+        f"({results['episodes']} training episodes; bars: mean over seeds, dots: seeds)"
+    )
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="runs/dynamics", help="working folder (default runs/dynamics)")
+    parser.add_argument("--record-steps", type=int, default=6000, help="steps of the reference recording")
+    parser.add_argument("--episodes", type=int, default=3000, help="training episodes per policy (default 3000)")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds (default 0 1 2)")
+    parser.add_argument("--workers", type=int, default=2, help="trainings at once (default 2)")
+    parser.add_argument("--eval-episodes", type=int, default=10, help="evaluation episodes (default 10)")
+    args = parser.parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+
+    recording = out / "reference.mcap"
+    if not recording.exists():
+        shoal("launch", "--fish", "3", "--policy", "explore", "--dynamics", "reference", "--radius", "70",
+              "--steps", str(args.record_steps), "--record", str(recording), "--json")  # fmt: skip
+    model = out / "fs.npz"
+    if not model.exists():
+        shoal("dynamics", "fit", str(recording), "-o", str(model), "--json")
+    fit_plot = str(ROOT / "docs/dynamics_fit.png")
+    fit_report = json.loads(shoal("dynamics", "report", str(model), "--json", "--plot", fit_plot))
+    truth = true_one_step_error(recording, model)
+    print(f"F_s held out: estimated error above noise {fit_report['model_error_cm']:.3f} cm "
+          f"(bound {fit_report['model_error_bound_cm']:.3f}), e_M {fit_report['e_m_cm']:.3f}; "
+          f"true one-step position error {truth['rms_position_error_cm']:.3f} cm RMS", flush=True)  # fmt: skip
+
+    ARMS["fitted"] = f"learned:{model.resolve()}"
+    runs = [(arm, seed) for arm in ARMS for seed in args.seeds]
+
+    def train(run: tuple[str, int]) -> dict:
+        arm, seed = run
+        folder = out / f"c2vdn-{arm}-s{seed}"
+        if not (folder / "policy.npz").exists():
+            shoal("train", "--algo", "c2vdn", "--episodes", str(args.episodes), "--seed", str(seed),
+                  "--dynamics", ARMS[arm], "--out", str(folder), capture=False)  # fmt: skip
+        evaluation = out / f"eval-{arm}-s{seed}.json"
+        if not evaluation.exists():
+            evaluation.write_text(shoal("eval", "--policy", str(folder / "policy.npz"), "--dynamics", "reference",
+                                        "--fish", "4", "--episodes", str(args.eval_episodes), "--json"))  # fmt: skip
+        row = steady(json.loads(evaluation.read_text())["results"])
+        wall = float((folder / "train.csv").read_text().strip().splitlines()[-1].split(",")[-1])
+        print(f"{arm} seed {seed}: err_t {row['err_t']:.1f} err_f {row['err_f']:.1f} cm^2 "
+              f"(rms {row['err_t_rms']:.2f} / {row['err_f_rms']:.2f} cm), trained in {wall:.0f} s",
+              flush=True)  # fmt: skip
+        return {"arm": arm, "seed": seed, "train_wall_s": wall, **{k: row[k] for k in row if k.startswith("err_")}}
+
+    with ThreadPoolExecutor(args.workers) as pool:
+        rows = list(pool.map(train, runs))
+    arms = {}
+    for arm in ARMS:
+        seeds = [r for r in rows if r["arm"] == arm]
+        arms[arm] = {
+            "dynamics": ARMS[arm],
+            "seeds": seeds,
+            **{f"mean_{k}": float(np.mean([s[k] for s in seeds])) for k in ERROR_KEYS},
+        }
+    ratio = {k: arms["fitted"][f"mean_{k}"] / arms["reference"][f"mean_{k}"] for k in ("err_t", "err_f")}
+    results = {
+        "date": date.today().isoformat(),
+        "machine": f"{platform.machine()}, {platform.processor() or 'cpu'}, {__import__('os').cpu_count()} cores",
+        "episodes": args.episodes,
+        "eval_episodes": args.eval_episodes,
+        "fit": {k: v for k, v in fit_report.items() if k != "per_action"},
+        "fit_per_action": fit_report["per_action"],
+        "true_one_step": truth,
+        "arms": arms,
+        "fitted_over_reference": ratio,
+        "fitted_better_than_table": {
+            k: arms["fitted"][f"mean_{k}"] < arms["table"][f"mean_{k}"] for k in ("err_t", "err_f")
+        },
+        "wall_s": time.perf_counter() - t0,
+    }
+    (ROOT / "docs/runtime").mkdir(exist_ok=True)
+    (ROOT / "docs/runtime/dynamics.json").write_text(json.dumps(results, indent=2))
+    plot(results, ROOT / "docs/transfer.png")
+    for arm in ARMS:
+        a = arms[arm]
+        print(f"{arm:>9}: err_t {a['mean_err_t']:.1f}  err_f {a['mean_err_f']:.1f} cm^2  "
+              f"(rms {a['mean_err_t_rms']:.2f} / {a['mean_err_f_rms']:.2f} cm)")  # fmt: skip
+    print(f"fitted / reference: err_t {ratio['err_t']:.2f}x, err_f {ratio['err_f']:.2f}x; docs/runtime/dynamics.json")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
