@@ -15,6 +15,7 @@ docs/runtime/dynamics.json and the plot to docs/transfer.png.
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import platform
 import subprocess
@@ -150,7 +151,8 @@ def main() -> int:
             evaluation.write_text(shoal("eval", "--policy", str(folder / "policy.npz"), "--dynamics", "reference",
                                         "--fish", "4", "--episodes", str(args.eval_episodes), "--json"))  # fmt: skip
         row = steady(json.loads(evaluation.read_text())["results"])
-        wall = float((folder / "train.csv").read_text().strip().splitlines()[-1].split(",")[-1])
+        with open(folder / "train.csv") as f:
+            wall = float(list(csv.DictReader(f))[-1]["wall_s"])
         print(f"{arm} seed {seed}: err_t {row['err_t']:.1f} err_f {row['err_f']:.1f} cm^2 "
               f"(rms {row['err_t_rms']:.2f} / {row['err_f_rms']:.2f} cm), trained in {wall:.0f} s",
               flush=True)  # fmt: skip

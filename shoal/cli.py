@@ -386,7 +386,7 @@ def cmd_dynamics(args: argparse.Namespace) -> int:
 
         settings = FitSettings(
             inputs=args.inputs, poses=args.poses, pool_cm=tuple(args.pool), wall_margin_cm=args.wall_margin,
-            min_samples=args.min_samples, epochs=args.epochs, seed=args.seed,
+            min_samples=args.min_samples, min_held_out=args.min_held_out, epochs=args.epochs, seed=args.seed,
         )  # fmt: skip
         report = fit(args.recordings, args.output, settings, progress=not args.json)
         print(json.dumps(report) if args.json else format_report(report))
@@ -397,6 +397,8 @@ def cmd_dynamics(args: argparse.Namespace) -> int:
     from simhub.dynamics import load_fs_model
 
     model = load_fs_model(args.model)
+    if not {"per_action", "model_error_bound_cm", "e_m_cm"} <= set(model.meta.get("report", {})):
+        raise ShoalError(f"{args.model} carries no fit report of `shoal dynamics fit`: fit it again to report it")
     if args.json:
         print(json.dumps(model.meta["report"]))
     else:
@@ -708,6 +710,7 @@ def _add_runtime_parsers(sub) -> None:
     d_fit.add_argument("--pool", type=float, nargs=2, default=(300.0, 200.0), metavar=("W", "H"), help="pool, cm")
     d_fit.add_argument("--wall-margin", type=float, default=5.0, help="drop steps this close to a wall, cm")
     d_fit.add_argument("--min-samples", type=int, default=50, help="fewest training samples per action (50)")
+    d_fit.add_argument("--min-held-out", type=int, default=10, help="fewest held-out samples per action (10)")
     d_fit.add_argument("--epochs", type=int, default=300, help="passes over the samples (default 300)")
     d_fit.add_argument("--seed", type=int, default=0, help="seed of the fit (default 0)")
     d_fit.add_argument("--json", action="store_true", help="print the report as one JSON object")

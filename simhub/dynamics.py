@@ -29,6 +29,7 @@ from simhub.actions import (
     DELTA_ALPHA_TABLE_RAD,
     DELTA_P_CM,
     N_ACTIONS,
+    SPEED_LEVELS,
     STOP,
     TURNS,
     heading_change_rad,
@@ -83,34 +84,37 @@ def lag_weights(rates_per_s: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.nd
 
 @dataclass(frozen=True)
 class ReferenceRobot:
-    """A robot the simulator does not know: other speeds, lopsided turns, drift, slower transients.
+    """A robot the simulator does not know: other speeds, lopsided turns and a drift, behind its CPG's transients.
 
-    Its steady motion for action a at speed level s is
+    Its CPG follows each command through Eq. (1)'s first-order lags (rates zeta_r, zeta_x), and
+    its motion in a step is a function of the CPG state reached (the means over the step of
+    R_3, the tail's amplitude, and X_1, the head's offset): the speed level and the turn are
+    read off where R_3 and X_1 lie between the actions' values, and the motion is the bilinear
+    interpolation of its steady table there (scaled down to zero below the low speed's
+    amplitude). The steady table for action a at speed level s:
         delta_p = speed_gain[s] * Table-I delta_p(a)
         dpsi    = turn_gain(left/right) * Table-I dpsi(a) + drift_rad_per_cm * delta_p
-    and the speed and the turn part follow a new action through first-order lags (rates below),
-    the drift acting on the speed reached: a fish that is still accelerating drifts less.
     """
 
-    speed_gain: tuple[float, float, float] = (1.15, 1.0, 0.8)
+    speed_gain: tuple[float, float, float] = (1.3, 1.0, 0.75)
     """Multiplies Table I's delta_p at the low, middle and high speed level."""
-    left_turn_gain: float = 0.7
+    left_turn_gain: float = 0.6
     """Multiplies Table I's heading change of left (CCW) turns."""
-    right_turn_gain: float = 1.3
+    right_turn_gain: float = 1.4
     """Multiplies Table I's heading change of right (CW) turns."""
-    drift_rad_per_cm: float = -0.004
+    drift_rad_per_cm: float = -0.008
     """Heading change per cm swum, on every action: a bent fin curves a 'straight' fish (negative = clockwise)."""
-    speed_rate_per_s: float = 5.0
-    """Rate at which speed follows a new action (the body's inertia on top of the CPG's zeta_r)."""
-    turn_rate_per_s: float = 8.0
-    """Rate at which the turn part follows a new action."""
+    zeta_r_per_s: float = ZETA_R_PER_S
+    """Rate at which the robot's CPG amplitudes follow a command (the paper's zeta_r: its firmware)."""
+    zeta_x_per_s: float = ZETA_X_PER_S
+    """Rate at which the robot's CPG offsets follow a command."""
 
     def __post_init__(self) -> None:
         if len(self.speed_gain) != 3:
             raise ShoalError(f"speed_gain must be three numbers (low, middle, high), got {self.speed_gain!r}")
         for i, g in enumerate(self.speed_gain):
             require_positive(f"speed_gain[{i}]", g)
-        for name in ("left_turn_gain", "right_turn_gain", "speed_rate_per_s", "turn_rate_per_s"):
+        for name in ("left_turn_gain", "right_turn_gain", "zeta_r_per_s", "zeta_x_per_s"):
             require_positive(name, getattr(self, name))
         if not np.isfinite(self.drift_rad_per_cm) or abs(self.drift_rad_per_cm) > 0.1:
             raise ShoalError(f"drift_rad_per_cm must be finite and within +-0.1, got {self.drift_rad_per_cm!r}")
@@ -153,10 +157,9 @@ class TableDynamics(Dynamics):
 class LagDynamics(Dynamics):
     """Speed and turn part follow per-action targets through first-order lags; state = (speed, turn) reached."""
 
-    def __init__(self, delta_p, turn, speed_rate_per_s, turn_rate_per_s, dt_s, drift_rad_per_cm=0.0) -> None:
+    def __init__(self, delta_p, turn, speed_rate_per_s, turn_rate_per_s, dt_s) -> None:
         self.delta_p, self.turn = np.asarray(delta_p), np.asarray(turn)
         self.decay, self.mean_weight = lag_weights(np.array([speed_rate_per_s, turn_rate_per_s]), dt_s)
-        self.drift_rad_per_cm = drift_rad_per_cm
 
     def motion(self, actions, state):
         stopped = actions == STOP
@@ -164,8 +167,48 @@ class LagDynamics(Dynamics):
             [np.where(stopped, 0.0, self.delta_p[actions]), np.where(stopped, 0.0, self.turn[actions])], axis=-1
         )
         mean = target + (state - target) * self.mean_weight
-        delta_p = mean[..., 0]
-        return delta_p, mean[..., 1] + self.drift_rad_per_cm * delta_p, target + (state - target) * self.decay
+        return mean[..., 0], mean[..., 1], target + (state - target) * self.decay
+
+
+class ReferenceDynamics(Dynamics):
+    """The reference robot (`ReferenceRobot`); its state is its CPG's R_1..3, X_1..3 at the end of the step."""
+
+    state_size = 6
+
+    def __init__(self, robot: ReferenceRobot, left_turn_negative: bool, dt_s: float) -> None:
+        delta_p, dpsi = robot.steady_motion(left_turn_negative)
+        self.drift_rad_per_cm = robot.drift_rad_per_cm
+        self.speed_grid = delta_p.reshape(len(SPEED_LEVELS), len(TURNS))
+        self.turn_grid = (dpsi - robot.drift_rad_per_cm * delta_p).reshape(len(SPEED_LEVELS), len(TURNS))
+        self.zeta_per_s = (robot.zeta_r_per_s, robot.zeta_x_per_s)
+        self.dt_s = dt_s
+        self.level_amplitude = CPG_AMPLITUDE_RAD[:: len(TURNS), 2]
+        """R_3 of the low, middle and high speed level (increasing)."""
+        self.turn_offset = -CPG_OFFSET_RAD[: len(TURNS), 0]
+        """-X_1 of the five turns, sharp left to sharp right (increasing)."""
+
+    def motion(self, actions, state):
+        x, end = fs_inputs(cpg_command(actions), state, "cpg-state", self.zeta_per_s, self.dt_s)
+        amplitude, offset = x[..., 2], x[..., 3]
+        level = np.interp(amplitude, self.level_amplitude, np.arange(len(self.level_amplitude), dtype=float))
+        turn = np.interp(-offset, self.turn_offset, np.arange(len(self.turn_offset), dtype=float))
+        scale = np.clip(amplitude / self.level_amplitude[0], 0.0, 1.0)  # below the low speed's amplitude: slower
+        delta_p = scale * _bilinear(self.speed_grid, level, turn)
+        dpsi = scale * _bilinear(self.turn_grid, level, turn) + self.drift_rad_per_cm * delta_p
+        return delta_p, dpsi, end
+
+
+def _bilinear(grid: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """grid (I, J) interpolated at fractional indices i, j (clamped to the grid)."""
+    i0 = np.clip(np.floor(i), 0, grid.shape[0] - 2).astype(np.int64)
+    j0 = np.clip(np.floor(j), 0, grid.shape[1] - 2).astype(np.int64)
+    fi, fj = np.clip(i - i0, 0.0, 1.0), np.clip(j - j0, 0.0, 1.0)
+    return (
+        (1 - fi) * (1 - fj) * grid[i0, j0]
+        + fi * (1 - fj) * grid[i0 + 1, j0]
+        + (1 - fi) * fj * grid[i0, j0 + 1]
+        + fi * fj * grid[i0 + 1, j0 + 1]
+    )
 
 
 # --- F_s: the fitted model ------------------------------------------------------------------
@@ -307,10 +350,7 @@ def make_dynamics(model_config) -> Dynamics:
         table = heading_change_rad(DELTA_ALPHA_TABLE_RAD, m.left_turn_negative)
         return LagDynamics(DELTA_P_CM, table, m.zeta_r_per_s, m.zeta_x_per_s, m.dt_s)
     if kind == "reference":
-        robot = m.reference
-        delta_p, dpsi = robot.steady_motion(m.left_turn_negative)
-        turn = dpsi - robot.drift_rad_per_cm * delta_p  # the lagged part; drift is added on the speed reached
-        return LagDynamics(delta_p, turn, robot.speed_rate_per_s, robot.turn_rate_per_s, m.dt_s, robot.drift_rad_per_cm)
+        return ReferenceDynamics(m.reference, m.left_turn_negative, m.dt_s)
     return LearnedDynamics(fs_model(path), m.dt_s)
 
 

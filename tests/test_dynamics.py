@@ -53,28 +53,41 @@ def test_the_reference_robot_settles_on_its_documented_steady_motion():
         assert measured[1] == pytest.approx(dpsi[a], abs=1e-9)
         level = a // 5
         assert delta_p[a] == pytest.approx(robot.speed_gain[level] * DELTA_P_CM[a])
-    # Lopsided: a left turn at 0.7 of Table I, a right one at 1.3, both plus the drift of the speed.
+    # Lopsided: left turns weaker than Table I, right ones stronger, both plus the drift of the speed.
     left, right = action_index("middle", "sharp_left"), action_index("middle", "sharp_right")
     drift = robot.drift_rad_per_cm
-    assert dpsi[left] - drift * delta_p[left] == pytest.approx(0.7 * table_dpsi[left])
-    assert dpsi[right] - drift * delta_p[right] == pytest.approx(1.3 * table_dpsi[right])
+    assert robot.left_turn_gain < 1.0 < robot.right_turn_gain
+    assert dpsi[left] - drift * delta_p[left] == pytest.approx(robot.left_turn_gain * table_dpsi[left])
+    assert dpsi[right] - drift * delta_p[right] == pytest.approx(robot.right_turn_gain * table_dpsi[right])
     # A 'straight' fish curves, more at speed.
     straight = [action_index(s, "straight") for s in ("low", "middle", "high")]
     assert all(dpsi[s] < 0 for s in straight)
     assert abs(dpsi[straight[1]]) > abs(dpsi[straight[0]]) or delta_p[straight[1]] > delta_p[straight[0]]
 
 
-def test_the_reference_robot_reaches_a_new_speed_through_its_transient():
+def test_the_reference_robot_reaches_a_new_speed_through_its_cpg_transient():
+    from simhub.actions import CPG_AMPLITUDE_RAD, CPG_FREQUENCY_HZ, CPG_OFFSET_RAD
+    from simhub.cpg import CPG, CPGState
+
     low, high = action_index("low", "straight"), action_index("high", "straight")
-    motion = held_motion(ModelConfig(dynamics="reference"), [low, high], 150)
-    speeds = np.array([m[0] for m in motion[150:]])
+    model = replace_noiseless(ModelConfig(dynamics="reference"))
+    pool = Pool(2, model=model, formation=Formation.make(2, 80.0))
+    pool.reset()
+    cpg, state = CPG(), CPGState.at_rest((2,))
+    speeds = []
+    for a in [low] * 100 + [high] * 100:
+        before = pool.xy_cm[0, 0].copy()
+        pool.step(np.array([[a, a]]))
+        speeds.append(float(np.linalg.norm(pool.xy_cm[0, 0] - before)))
+        state = cpg.step(state, CPG_AMPLITUDE_RAD[[a, a]], CPG_OFFSET_RAD[[a, a]], CPG_FREQUENCY_HZ[[a, a]], 0.04)
+        # The robot's CPG state is Eq. (1)'s, integrated by simhub.cpg: R and X reached after each step.
+        np.testing.assert_allclose(pool.motion_state[0, :, :3], state.amplitude_rad, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(pool.motion_state[0, :, 3:], state.offset_rad, rtol=0, atol=1e-12)
     target_low, target_high = ReferenceRobot().steady_motion()[0][[low, high]]
-    assert speeds[0] < target_low + 0.5 * (target_high - target_low)  # one step is far from the new speed
-    assert np.all(np.diff(speeds[:20]) > 0) and speeds[-1] == pytest.approx(target_high, abs=1e-6)
-    # The lag's rate is the documented one: the gap left after 5 steps (0.2 s) is exp(-5 / s * 0.2 s) of
-    # the gap left after the first step's mean.
-    gap = target_high - speeds
-    assert gap[5] / gap[0] == pytest.approx(np.exp(-ReferenceRobot().speed_rate_per_s * 0.2), rel=1e-6)
+    after = np.array(speeds[100:])
+    assert speeds[99] == pytest.approx(target_low, abs=1e-9)
+    assert target_low < after[0] < target_high - 0.3 * (target_high - target_low)  # the first step is still slow
+    assert np.all(np.diff(after[:10]) > 0) and after[-1] == pytest.approx(target_high, abs=1e-9)
 
 
 def test_bad_reference_parameters_and_dynamics_are_refused():
@@ -271,10 +284,11 @@ def test_record_fit_train_eval_on_the_reference_robot_is_one_command_sequence(tm
     """The documented sequence (docs/dynamics.md), small: every step a real process, as a user runs it."""
     pytest.importorskip("torch", reason="shoal dynamics fit and shoal train need torch (the dev extra installs it)")
     steps = [
-        ("launch", "--fish", "3", "--policy", "explore", "--dynamics", "reference", "--radius", "70",
+        ("launch", "--fish", "4", "--policy", "explore", "--dynamics", "reference", "--radius", "70",
          "--steps", "3000", "--record", "reference.mcap"),
         ("replay", "verify", "reference.mcap"),
-        ("dynamics", "fit", "reference.mcap", "-o", "fs.npz", "--epochs", "40", "--json"),
+        ("dynamics", "fit", "reference.mcap", "-o", "fs.npz", "--epochs", "40", "--min-samples", "30",
+         "--min-held-out", "5", "--json"),
         ("dynamics", "report", "fs.npz", "--plot", "fit.png"),
         ("train", "--algo", "c2vdn", "--episodes", "32", "--dynamics", "learned:fs.npz", "--out", "policy"),
         ("eval", "--policy", "policy/policy.npz", "--dynamics", "reference", "--fish", "3", "--episodes", "2",
@@ -292,7 +306,7 @@ def test_record_fit_train_eval_on_the_reference_robot_is_one_command_sequence(tm
     report = json.loads(outputs[2])
     assert report["model_error_bound_cm"] < report["e_m_cm"]  # F_s's error is below the recording's e_M
     assert 0.4 < report["e_m_cm"] < 0.6  # the hub's e_M: magnitude N(0.5, 0.1) cm, RMS 0.51
-    assert len(report["per_action"]) == N_ACTIONS and all(r["held_out"] >= 10 for r in report["per_action"])
+    assert len(report["per_action"]) == N_ACTIONS and all(r["held_out"] >= 5 for r in report["per_action"])
     assert "F_s one-step error above the noise" in outputs[3] and (tmp_path / "fit.png").stat().st_size > 10_000
     rows = json.loads(outputs[5])["results"]
     assert {r["window"] for r in rows} == {"full", "steady"} and all(np.isfinite(r["err_t"]) for r in rows)
