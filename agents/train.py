@@ -60,6 +60,9 @@ class TrainSettings:
     """On-board filter (agents.obs_filter): 1.0 = raw observations; below 1, exponential smoothing."""
     checkpoint_every: int = 10
     """Rounds of n_envs episodes between checkpoints."""
+    init_from: str | None = None
+    """Start the networks and optimisers from another run's checkpoint.pt (same algo and fish), e.g. to
+    fine-tune a Table-I policy in a fitted F_s; episodes, exploration and the log start afresh."""
 
     def __post_init__(self) -> None:
         algorithm_class(self.algo)
@@ -91,9 +94,14 @@ def _epsilon(config, env_steps: int, total_env_steps: int) -> float:
     return config.epsilon_start + fraction * (config.epsilon_end - config.epsilon_start)
 
 
-def _load_checkpoint(path: Path, settings: TrainSettings) -> dict:
+RESUME_KEYS = ("algo", "n_fish", "seed", "n_envs", "slot_sampling", "dynamics", "reward_from", "obs_smoothing")
+
+
+def _load_checkpoint(
+    path: Path, settings: TrainSettings, check: tuple[str, ...] = RESUME_KEYS, purpose: str = "cannot resume"
+) -> dict:
     if not path.is_file():
-        raise ShoalError(f"cannot resume: no checkpoint at {path}")
+        raise ShoalError(f"{purpose}: no checkpoint at {path}")
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises many types for a damaged file
@@ -103,10 +111,15 @@ def _load_checkpoint(path: Path, settings: TrainSettings) -> dict:
     if state.get("version") != CHECKPOINT_VERSION:
         raise ShoalError(f"checkpoint {path} has version {state.get('version')!r}; expected {CHECKPOINT_VERSION}")
     saved = state["settings"]
-    for key in ("algo", "n_fish", "seed", "n_envs", "slot_sampling", "dynamics", "reward_from", "obs_smoothing"):
+    for key in check:
         if saved[key] != getattr(settings, key):
             raise ShoalError(f"checkpoint {path} is for {key}={saved[key]!r}, not {getattr(settings, key)!r}")
     return state
+
+
+def _load_initial(path: Path, settings: TrainSettings) -> dict:
+    """Another run's checkpoint to start from: it must be for the same algorithm and number of agents."""
+    return _load_checkpoint(path, settings, ("algo", "n_fish", "obs_smoothing"), "cannot start from --init")
 
 
 def _save_checkpoint(path: Path, settings: TrainSettings, algo: Algorithm, episodes_done: int, log: list) -> None:
@@ -188,6 +201,8 @@ def train(
     algo = cls(settings.n_fish, N_FEATURES, config, seed=settings.seed)
     log: list[dict] = []
     episodes_done = 0
+    if state is None and settings.init_from is not None:
+        algo.load_state_dict(_load_initial(Path(settings.init_from), settings)["algo_state"])
     if state is not None:
         algo.load_state_dict(state["algo_state"])
         algo.rng.bit_generator.state = json.loads(state["rng"])

@@ -80,6 +80,48 @@ def true_one_step_error(recording: Path, model_path: Path) -> dict:
     }
 
 
+def closed_loop_error(model_path: Path, policy: str) -> dict:
+    """F_s against the robot's noise-free motion on the actions `policy` takes on the robot (4 fish, 1500 steps)."""
+    from agents.registry import load_policy
+    from simhub import ModelConfig, run_episodes
+    from simhub.dynamics import make_dynamics
+
+    robot_model = ModelConfig(dynamics="reference")
+    actions = run_episodes(load_policy(policy), 4, 1500, seed=0, radius_cm=80.0, model=robot_model)[0].actions
+    robot = make_dynamics(ModelConfig(dynamics="reference"))
+    fitted = make_dynamics(ModelConfig(dynamics=f"learned:{model_path.resolve()}"))
+    s_robot, s_fitted = robot.initial_state((1, 4)), fitted.initial_state((1, 4))
+    errors = []
+    for k, a in enumerate(actions):
+        p_robot, h_robot, s_robot = robot.motion(a[None], s_robot)
+        p_fitted, h_fitted, s_fitted = fitted.motion(a[None], s_fitted)
+        if k >= 10:  # after the CPG state's start from rest
+            errors.append(np.stack([(p_fitted - p_robot)[0], (h_fitted - h_robot)[0]], axis=-1))
+    e = np.concatenate(errors)
+    return {
+        "policy": policy,
+        "switch_rate": float(np.mean(actions[1:] != actions[:-1])),
+        "rms_delta_p_error_cm": float(np.sqrt(np.mean(e[:, 0] ** 2))),
+        "rms_dpsi_error_rad": float(np.sqrt(np.mean(e[:, 1] ** 2))),
+        "mean_dpsi_error_rad": float(np.mean(e[:, 1])),
+    }
+
+
+def machine() -> str:
+    """CPU model and core count, from /proc/cpuinfo where there is one."""
+    import os
+
+    model = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{model}, {os.cpu_count()} cores, Python {platform.python_version()}"
+
+
 def steady(rows: list[dict]) -> dict:
     """The 4-fish steady-window row of an eval's JSON."""
     return next(r for r in rows if r["window"] == "steady")
@@ -102,8 +144,8 @@ def plot(results: dict, out: Path) -> None:
         ax.set_ylabel(unit + ", steady, on the reference robot")
         ax.grid(alpha=0.3, axis="y")
     fig.suptitle(
-        f"C2VDN trained on three models, evaluated on the reference robot "
-        f"({results['episodes']} training episodes; bars: mean over seeds, dots: seeds)"
+        f"C2VDN {'fine-tuned' if results['init'] else 'trained'} on three models, evaluated on the reference robot "
+        f"({results['episodes']} episodes; bars: mean over seeds, dots: seeds)"
     )
     fig.tight_layout()
     fig.savefig(out, dpi=110)
@@ -118,6 +160,9 @@ def main() -> int:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds (default 0 1 2)")
     parser.add_argument("--workers", type=int, default=2, help="trainings at once (default 2)")
     parser.add_argument("--eval-episodes", type=int, default=10, help="evaluation episodes (default 10)")
+    parser.add_argument("--init", help="fine-tune every arm from this checkpoint.pt instead of training from scratch")
+    parser.add_argument("--set", action="append", default=[], help="training hyperparameter, e.g. epsilon_start=0.2")
+    parser.add_argument("--tag", default="", help="suffix of the result files (docs/runtime/dynamics{TAG}.json)")
     args = parser.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -137,6 +182,11 @@ def main() -> int:
           f"(bound {fit_report['model_error_bound_cm']:.3f}), e_M {fit_report['e_m_cm']:.3f}; "
           f"true one-step position error {truth['rms_position_error_cm']:.3f} cm RMS", flush=True)  # fmt: skip
 
+    closed_loop = [closed_loop_error(model, p) for p in ("default", "classical")]
+    for c in closed_loop:
+        print(f"closed loop, {c['policy']} on the robot: F_s delta_p error {c['rms_delta_p_error_cm']:.3f} cm RMS, "
+              f"dpsi {c['rms_dpsi_error_rad']:.5f} rad RMS, bias {c['mean_dpsi_error_rad']:+.5f}",
+              flush=True)  # fmt: skip
     ARMS["fitted"] = f"learned:{model.resolve()}"
     runs = [(arm, seed) for arm in ARMS for seed in args.seeds]
 
@@ -144,8 +194,9 @@ def main() -> int:
         arm, seed = run
         folder = out / f"c2vdn-{arm}-s{seed}"
         if not (folder / "policy.npz").exists():
+            extra = (["--init", args.init] if args.init else []) + [x for kv in args.set for x in ("--set", kv)]
             shoal("train", "--algo", "c2vdn", "--episodes", str(args.episodes), "--seed", str(seed),
-                  "--dynamics", ARMS[arm], "--out", str(folder), capture=False)  # fmt: skip
+                  "--dynamics", ARMS[arm], "--out", str(folder), *extra, capture=False)  # fmt: skip
         evaluation = out / f"eval-{arm}-s{seed}.json"
         if not evaluation.exists():
             evaluation.write_text(shoal("eval", "--policy", str(folder / "policy.npz"), "--dynamics", "reference",
@@ -171,12 +222,15 @@ def main() -> int:
     ratio = {k: arms["fitted"][f"mean_{k}"] / arms["reference"][f"mean_{k}"] for k in ("err_t", "err_f")}
     results = {
         "date": date.today().isoformat(),
-        "machine": f"{platform.machine()}, {platform.processor() or 'cpu'}, {__import__('os').cpu_count()} cores",
+        "machine": machine(),
         "episodes": args.episodes,
+        "init": args.init,
+        "set": args.set,
         "eval_episodes": args.eval_episodes,
         "fit": {k: v for k, v in fit_report.items() if k != "per_action"},
         "fit_per_action": fit_report["per_action"],
         "true_one_step": truth,
+        "closed_loop": closed_loop,
         "arms": arms,
         "fitted_over_reference": ratio,
         "fitted_better_than_table": {
@@ -185,13 +239,16 @@ def main() -> int:
         "wall_s": time.perf_counter() - t0,
     }
     (ROOT / "docs/runtime").mkdir(exist_ok=True)
-    (ROOT / "docs/runtime/dynamics.json").write_text(json.dumps(results, indent=2))
-    plot(results, ROOT / "docs/transfer.png")
+    (ROOT / f"docs/runtime/dynamics{args.tag}.json").write_text(json.dumps(results, indent=2))
+    plot(results, ROOT / f"docs/transfer{args.tag}.png")
     for arm in ARMS:
         a = arms[arm]
         print(f"{arm:>9}: err_t {a['mean_err_t']:.1f}  err_f {a['mean_err_f']:.1f} cm^2  "
               f"(rms {a['mean_err_t_rms']:.2f} / {a['mean_err_f_rms']:.2f} cm)")  # fmt: skip
-    print(f"fitted / reference: err_t {ratio['err_t']:.2f}x, err_f {ratio['err_f']:.2f}x; docs/runtime/dynamics.json")
+    print(
+        f"fitted / reference: err_t {ratio['err_t']:.2f}x, err_f {ratio['err_f']:.2f}x; "
+        f"docs/runtime/dynamics{args.tag}.json"
+    )
     return 0
 
 

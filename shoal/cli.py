@@ -519,6 +519,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         n_envs=args.envs,
         slot_sampling=args.formations,
         dynamics=args.dynamics,
+        init_from=args.init,
     )
     result = train(settings, args.out, resume=args.resume, config_overrides=overrides)
     print(
@@ -767,6 +768,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="random slot arcs per episode (default) or equal spacing",
     )
     train.add_argument("--dynamics", type=_dynamics, default="table", help=DYNAMICS_HELP)
+    train.add_argument("--init", help="start from another run's checkpoint.pt (fine-tuning), same algo and fish")
     train.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a hyperparameter, e.g. gamma=0.99")
     train.set_defaults(func=cmd_train)
 

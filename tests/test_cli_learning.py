@@ -49,6 +49,24 @@ def test_train_then_eval_the_exported_policy(tmp_path):
         assert all(f"{k}_std" in r for k in ("err_t", "err_f", "err_t_rms", "err_f_rms"))
 
 
+def test_a_run_can_start_from_another_runs_checkpoint_in_another_model(tmp_path):
+    import numpy as np
+
+    first, second = tmp_path / "first", tmp_path / "second"
+    common = ("train", "--algo", "dqn", "--episodes", "16", "--set", "warmup=500")
+    assert shoal(*common, "--out", str(first)).returncode == 0
+    # No learning step (the warm-up is never reached): the exported networks are the ones started from.
+    done = shoal("train", "--algo", "dqn", "--episodes", "16", "--set", "warmup=1000000", "--dynamics", "reference",
+                 "--init", str(first / "checkpoint.pt"), "--out", str(second))  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    with np.load(first / "policy.npz") as a, np.load(second / "policy.npz") as b:
+        weights = [k for k in a.files if k != "meta"]
+        assert weights and all(np.array_equal(a[k], b[k]) for k in weights)
+    other = shoal("train", "--algo", "vdn", "--episodes", "16", "--init", str(first / "checkpoint.pt"),
+                  "--out", str(tmp_path / "third"))  # fmt: skip
+    assert other.returncode == 2 and "is for algo='dqn', not 'vdn'" in other.stderr
+
+
 def test_eval_of_the_shipped_default_and_classical_prints_a_table():
     ev = shoal("eval", "--policy", "default", "--fish", "4", "--episodes", "2", "--steps", "100")
     assert ev.returncode == 0, ev.stderr
@@ -62,7 +80,7 @@ def test_eval_of_the_shipped_default_and_classical_prints_a_table():
         (["train", "--algo", "vdn", "--out", "x", "--episodes", "0"], "episodes must be an integer >= 1, got 0"),
         (["train", "--algo", "vdn", "--out", "x", "--set", "colour=1"], "unknown vdn hyperparameter(s) ['colour']"),
         (["train", "--algo", "vdn", "--out", "nowhere", "--resume"], "cannot resume: no checkpoint"),
-        (["eval", "--policy", "missing.npz"], "policy must be one of classical, default or a policy file"),
+        (["eval", "--policy", "missing.npz"], "policy must be one of classical, default, explore or a policy file"),
     ],
 )
 def test_bad_input_is_one_line_and_a_non_zero_exit(args, message, tmp_path):

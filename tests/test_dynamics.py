@@ -18,7 +18,7 @@ from simhub.actions import ACTIONS, DELTA_ALPHA_TABLE_RAD, DELTA_P_CM, N_ACTIONS
 from simhub.dynamics import FsModel, ReferenceRobot, load_fs_model
 from simhub.errors import ShoalError
 from simhub.formation import Formation
-from simhub.protocol import FishAction, SwarmState, cpg_parameters
+from simhub.protocol import FishAction, SwarmState, TrackedPoses, cpg_parameters
 
 GOLDEN = Path(__file__).parent / "golden"
 
@@ -212,6 +212,11 @@ def write_recording(path: Path, model: ModelConfig, steps: int, keep=("states", 
                 xy, heading = pool.xy_cm[0].tolist(), pool.heading_rad[0].tolist()
                 state = SwarmState(k, t / 1e9, seed, "lockstep", [0, 1, 2], xy, heading, applied, [], form)
                 put("shoal/swarm/state", state, t)
+            if "tracked" in keep:  # the tracker's poses, every 7th frame of fish 1 coasting
+                status = ["coasting" if (f == 1 and k % 7 == 3) else "tracking" for f in range(n_fish)]
+                tracked = TrackedPoses(k, t / 1e9, [0, 1, 2], pool.xy_cm[0].tolist(), pool.heading_rad[0].tolist(),
+                                       [0.0] * n_fish, [[1.0, 0.0, 1.0]] * n_fish, status)  # fmt: skip
+                put("shoal/tracker/poses", tracked, t)
             if a is None:
                 break
             if "actions" in keep:
@@ -243,6 +248,24 @@ def test_fitting_a_noiseless_table_recording_gives_table_i_back(tmp_path):
         assert row["steady_predicted_dpsi_rad"] == pytest.approx(-DELTA_ALPHA_TABLE_RAD[a], abs=0.002), ACTIONS[a].name
     assert report["e_m_cm"] == pytest.approx(0.0, abs=1e-9)
     assert fitted.meta["report"]["per_action"] == report["per_action"]
+
+
+def test_a_real_run_is_read_from_the_trackers_poses_without_its_coasting_ones(tmp_path):
+    model = ModelConfig()
+    both = write_recording(tmp_path / "both.mcap", model, 300, keep=("states", "actions", "tracked"))
+    settings = FitSettings(warmup_steps=1)
+    from_states, _ = motion_samples([both], settings)
+    from_tracker, _ = motion_samples([both], FitSettings(warmup_steps=1, poses="tracker"))
+    tracker_only = write_recording(tmp_path / "tracker.mcap", model, 300, keep=("actions", "tracked"))
+    auto, _ = motion_samples([tracker_only], settings)  # no states: the tracker's poses
+    state_keys = {tuple(k) for k in from_states.key.tolist()}
+    tracker_keys = {tuple(k) for k in from_tracker.key.tolist()}
+    # A step whose start or end pose was coasting is no sample; every other one is the same sample.
+    dropped = state_keys - tracker_keys
+    assert dropped and all(f == 1 and (k % 7 == 3 or (k + 1) % 7 == 3) for _, f, k in dropped)
+    assert tracker_keys <= state_keys and {tuple(k) for k in auto.key.tolist()} == tracker_keys
+    keep = np.array([tuple(k) in tracker_keys for k in from_states.key.tolist()])
+    np.testing.assert_array_equal(from_states.delta_p_cm[keep], from_tracker.delta_p_cm)
 
 
 def test_recordings_without_actions_or_poses_or_with_unvisited_actions_write_no_model(tmp_path):
