@@ -66,10 +66,10 @@ def test_demo_runs_the_main_job_and_says_what_it_is(tmp_path):
         (["--fish", "1"], "number of fish must be an integer >= 2, got 1"),
         (["--fish", "3", "--slots", "0,90"], "slot list must have one angle per fish (3), got 2"),
         (["--steps", "0"], "steps must be an integer >= 1, got 0"),
-        (["--policy", "nope"], "policy must be one of classical, default or a policy file, got 'nope'"),
+        (["--policy", "nope"], "policy must be one of classical, default, explore or a policy file, got 'nope'"),
         (["--radius", "nan"], "radius_cm must be a finite number > 0, got nan"),
         (["--slots", "a,b"], "expected a preset"),
-        (["--dynamics", "euler"], "invalid choice: 'euler'"),
+        (["--dynamics", "euler"], "dynamics must be table, cpg, reference or learned:MODEL, got 'euler'"),
     ],
 )
 def test_bad_input_is_one_line_and_a_non_zero_exit(args, message):
