@@ -704,10 +704,18 @@ def _add_runtime_parsers(sub) -> None:
     d_fit = dsub.add_parser("fit", help="fit F_s (2 x 128, torch) from MCAP recordings; write a numpy model file")
     d_fit.add_argument("recordings", nargs="+", help="MCAP recordings with the fish's actions and poses")
     d_fit.add_argument("-o", "--output", required=True, help="model file to write (.npz)")
-    d_fit.add_argument("--inputs", choices=("cpg-state", "command"), default="cpg-state",
-                       help="F_s input: the CPG's R, X reached in the step (default) or the commanded ones")
-    d_fit.add_argument("--poses", choices=("auto", "states", "tracker"), default="auto",
-                       help="true poses (swarm states) or the tracker's; auto: states if recorded")
+    d_fit.add_argument(
+        "--inputs",
+        choices=("cpg-state", "command"),
+        default="cpg-state",
+        help="F_s input: the CPG's R, X reached in the step (default) or the commanded ones",
+    )
+    d_fit.add_argument(
+        "--poses",
+        choices=("auto", "states", "tracker"),
+        default="auto",
+        help="true poses (swarm states) or the tracker's; auto: states if recorded",
+    )
     d_fit.add_argument("--pool", type=float, nargs=2, default=(300.0, 200.0), metavar=("W", "H"), help="pool, cm")
     d_fit.add_argument("--wall-margin", type=float, default=5.0, help="drop steps this close to a wall, cm")
     d_fit.add_argument("--min-samples", type=int, default=50, help="fewest training samples per action (50)")
