@@ -19,7 +19,6 @@ held out.
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -408,8 +407,3 @@ def plot_report(model: FsModel, out: str | Path) -> Path:
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return Path(out)
-
-
-def report_json(model: FsModel) -> str:
-    """The model's stored report as JSON."""
-    return json.dumps(model.meta["report"])

@@ -16,7 +16,7 @@ Each mode keeps a per-fish state (B, N, S) in `Pool.motion_state`; S is `state_s
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
@@ -352,11 +352,3 @@ def make_dynamics(model_config) -> Dynamics:
     if kind == "reference":
         return ReferenceDynamics(m.reference, m.left_turn_negative, m.dt_s)
     return LearnedDynamics(fs_model(path), m.dt_s)
-
-
-def describe_reference(robot: ReferenceRobot | None = None) -> dict:
-    """The reference robot's parameters as a plain dict (for summaries and docs)."""
-    return asdict(robot or ReferenceRobot())
-
-
-DEFAULT_ZETA_PER_S = (ZETA_R_PER_S, ZETA_X_PER_S)
