@@ -160,10 +160,12 @@ def motion_samples(paths, settings: FitSettings = FitSettings()) -> tuple[Sample
     dt = 1.0 / STEP_HZ
     if not paths:
         raise ShoalError("no recordings given: pass one or more MCAP files")
+    sources: set[str] = set()
     for r, path in enumerate(paths):
         rec = read_recording(path)
         sent, cpg = _sent_actions(rec)
-        _, poses, applied = _poses(rec, settings.poses)
+        source, poses, applied = _poses(rec, settings.poses)
+        sources.add(source)
         if not poses:
             raise ShoalError(f"{rec.path}: no poses of a tracked fish in it")
         new = ~np.isnan(cpg[:, 0]) & np.isnan(cpg_table[:, 0])
@@ -213,6 +215,7 @@ def motion_samples(paths, settings: FitSettings = FitSettings()) -> tuple[Sample
                 held_out = (k // settings.block_steps) % HELD_OUT_EVERY == HELD_OUT_EVERY - 1
                 rows.append((a, x, along, dpsi, cross, held, held_out, (r, fish, k)))
     counts["samples"] = len(rows)
+    counts["poses"] = "+".join(sorted(sources))
     if not rows:
         raise ShoalError(f"no usable motion samples in {len(paths)} recording(s): {counts}")
     a, x, along, dpsi, cross, held, held_out, key = (np.array(c) for c in zip(*rows, strict=True))
@@ -364,6 +367,11 @@ def format_report(report: dict) -> str:
         f"along {report['rms_along_cm']:.3f} cm, across {report['rms_cross_cm']:.3f} cm, heading "
         f"{report['rms_dpsi_rad']:.4f} rad"
     )
+    if "tracker" in report.get("counts", {}).get("poses", ""):
+        lines.append(
+            "poses from the tracker: filtered, so their errors are not independent per step and the estimate "
+            "below is pessimistic (docs/dynamics.md)"
+        )
     lines.append(
         f"F_s one-step error above the noise {report['model_error_cm']:.3f} cm (95% bound "
         f"{report['model_error_bound_cm']:.3f}) {'<' if below else '>='} e_M {report['e_m_cm']:.3f} cm "
