@@ -60,7 +60,9 @@ class ExploringController:
         for b in range(flat.shape[0]):
             for k, fish in enumerate(ids):
                 key = (b, fish)
-                rng = self._rng.setdefault(key, np.random.default_rng([self.seed, fish, b]))
+                rng = self._rng.get(key)
+                if rng is None:
+                    rng = self._rng[key] = np.random.default_rng([self.seed, fish, b])
                 action, left = self._held.get(key, (0, 0))
                 if left == 0 and rng.random() < self.explore_rate:
                     action, left = int(rng.integers(N_ACTIONS)), int(rng.integers(1, self.max_hold_steps + 1))

@@ -117,11 +117,6 @@ def _load_checkpoint(
     return state
 
 
-def _load_initial(path: Path, settings: TrainSettings) -> dict:
-    """Another run's checkpoint to start from: it must be for the same algorithm and number of agents."""
-    return _load_checkpoint(path, settings, ("algo", "n_fish", "obs_smoothing"), "cannot start from --init")
-
-
 def _save_checkpoint(path: Path, settings: TrainSettings, algo: Algorithm, episodes_done: int, log: list) -> None:
     state = {
         "format": CHECKPOINT_FORMAT,
@@ -202,7 +197,11 @@ def train(
     log: list[dict] = []
     episodes_done = 0
     if state is None and settings.init_from is not None:
-        algo.load_state_dict(_load_initial(Path(settings.init_from), settings)["algo_state"])
+        # Another run's networks to start from: the same algorithm and number of agents, any model.
+        initial = _load_checkpoint(
+            Path(settings.init_from), settings, ("algo", "n_fish", "obs_smoothing"), "cannot start from --init"
+        )
+        algo.load_state_dict(initial["algo_state"])
     if state is not None:
         algo.load_state_dict(state["algo_state"])
         algo.rng.bit_generator.state = json.loads(state["rng"])

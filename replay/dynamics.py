@@ -27,7 +27,7 @@ import numpy as np
 from replay.recording import read_recording
 from simhub.actions import ACTIONS, N_ACTIONS, STEP_HZ
 from simhub.cpg import ZETA_R_PER_S, ZETA_X_PER_S
-from simhub.dynamics import CPG_INPUT_NAMES, FS_INPUTS, FsModel, cpg_command, fs_inputs
+from simhub.dynamics import CPG_INPUT_NAMES, FS_INPUTS, CPGLag, FsModel, cpg_command
 from simhub.errors import ShoalError, require_choice
 from simhub.geometry import wrap_angle
 
@@ -92,9 +92,6 @@ class Samples:
     counts: dict = field(default_factory=dict)
     """What was read and what was dropped, by reason."""
 
-    def __len__(self) -> int:
-        return len(self.action)
-
 
 def _poses(rec, source: str) -> tuple[str, dict, dict]:
     """({(fish, step): (x, y, heading)}, {(fish, step): applied action}) from states or tracked poses."""
@@ -125,15 +122,15 @@ def _poses(rec, source: str) -> tuple[str, dict, dict]:
     return source, poses, applied
 
 
-def _sent_actions(rec) -> tuple[dict, np.ndarray]:
-    """({(fish, step): action sent}, (15, 7) CPG parameters per action index) from the fish's action messages."""
+def _sent_actions(rec, cpg: np.ndarray) -> dict:
+    """{(fish, step): action sent} from the fish's action messages; each action's CPG parameters go into
+    `cpg` (15, 7), NaN where not seen yet, and must match what earlier messages and recordings sent."""
     messages = rec.of_type("shoal.FishAction")
     if not messages:
         raise ShoalError(
             f"{rec.path}: no actions (no shoal.FishAction on fish/*/action): record with the controllers running"
         )
     sent: dict = {}
-    cpg = np.full((N_ACTIONS, len(CPG_INPUT_NAMES)), np.nan)
     for m in messages:
         sent[(m["fish"], m["step"])] = m["action"]
         if m["action"] >= 0:
@@ -147,7 +144,7 @@ def _sent_actions(rec) -> tuple[dict, np.ndarray]:
                     f"{rec.path}: action {m['action']} was sent with two different CPG parameter sets "
                     f"({known.tolist()} and {row.tolist()}): one action index must mean one command"
                 )
-    return sent, cpg
+    return sent
 
 
 def motion_samples(paths, settings: FitSettings = FitSettings()) -> tuple[Samples, np.ndarray]:
@@ -157,22 +154,18 @@ def motion_samples(paths, settings: FitSettings = FitSettings()) -> tuple[Sample
     cpg_table = np.full((N_ACTIONS, len(CPG_INPUT_NAMES)), np.nan)
     width, height = settings.pool_cm
     margin = settings.wall_margin_cm
-    dt = 1.0 / STEP_HZ
+    lag = CPGLag(settings.zeta_per_s, 1.0 / STEP_HZ)
     if not paths:
         raise ShoalError("no recordings given: pass one or more MCAP files")
     sources: set[str] = set()
     for r, path in enumerate(paths):
         rec = read_recording(path)
-        sent, cpg = _sent_actions(rec)
+        sent = _sent_actions(rec, cpg_table)
         source, poses, applied = _poses(rec, settings.poses)
         sources.add(source)
         if not poses:
             raise ShoalError(f"{rec.path}: no poses of a tracked fish in it")
-        new = ~np.isnan(cpg[:, 0]) & np.isnan(cpg_table[:, 0])
-        conflict = ~np.isnan(cpg[:, 0]) & ~np.isnan(cpg_table[:, 0]) & ~np.all(cpg == cpg_table, axis=1)
-        if conflict.any():
-            raise ShoalError(f"{rec.path}: action {int(np.argmax(conflict))} has other CPG parameters than before")
-        cpg_table[new] = cpg[new]
+        commands = np.nan_to_num(cpg_table)  # an action not seen yet is never looked up
         actions = {**sent, **applied}  # what the hub applied (a late action became the safe stop) wins
         for fish in sorted({f for f, _ in actions}):
             steps = sorted(s for f, s in actions if f == fish and s >= 0)
@@ -186,8 +179,7 @@ def motion_samples(paths, settings: FitSettings = FitSettings()) -> tuple[Sample
                     run, held, state = 0, 0, np.zeros(6)
                 held = held + 1 if a == previous_action else 1
                 previous_step, previous_action = k, a
-                command = cpg_command(np.array(a), np.nan_to_num(cpg_table))
-                x, state = fs_inputs(command, state, settings.inputs, settings.zeta_per_s, dt)
+                x, state = lag.step(cpg_command(np.array(a), commands), state, settings.inputs)
                 run += 1
                 counts["steps"] += 1
                 if a < 0:
@@ -317,7 +309,7 @@ def held_out_report(model: FsModel, samples: Samples) -> dict:
     for i in range(N_ACTIONS):
         m = action == i
         steady = m & (samples.held_steps[test] >= 10)
-        command = model.action_cpg[i][None]
+        steady_predicted = model.predict(model.action_cpg[i][None])[0]
         per_action.append({
             "action": i,
             "name": ACTIONS[i].name,
@@ -329,8 +321,8 @@ def held_out_report(model: FsModel, samples: Samples) -> dict:
             "predicted_dpsi_rad": float(predicted[m, 1].mean()),
             "steady_measured_delta_p_cm": float(samples.delta_p_cm[test][steady].mean()) if steady.any() else None,
             "steady_measured_dpsi_rad": float(samples.dpsi_rad[test][steady].mean()) if steady.any() else None,
-            "steady_predicted_delta_p_cm": float(model.predict(command)[0, 0]),
-            "steady_predicted_dpsi_rad": float(model.predict(command)[0, 1]),
+            "steady_predicted_delta_p_cm": float(steady_predicted[0]),
+            "steady_predicted_dpsi_rad": float(steady_predicted[1]),
             "rms_delta_p_cm": float(np.sqrt(np.mean(along[m] ** 2))),
             "rms_dpsi_rad": float(np.sqrt(np.mean(heading[m] ** 2))),
             "model_error_cm": float(np.sqrt(max(0.0, np.mean(along[m] ** 2) - np.mean(cross[m] ** 2)))),

@@ -15,8 +15,6 @@ from simhub.cpg import ZETA_R_PER_S, ZETA_X_PER_S
 from simhub.dynamics import ReferenceRobot, parse_dynamics
 from simhub.errors import ShoalError, require_choice, require_non_negative, require_positive
 
-DYNAMICS = ("table", "cpg", "reference", "learned:MODEL")
-"""--dynamics values: learned:MODEL names an F_s model file (simhub.dynamics)."""
 MOTION_NOISE_DIRECTIONS = ("uniform", "along_heading")
 WALLS = ("clamp", "none")
 NEIGHBOURS = ("nearest", "ring")

@@ -62,11 +62,10 @@ def parse_dynamics(value: str) -> tuple[str, Path | None]:
     return value, None
 
 
-def cpg_command(actions: np.ndarray, cpg_table: np.ndarray | None = None) -> np.ndarray:
-    """The commanded CPG parameters [R_1..3, X_1..3, f] (..., 7) of action indices; STOP is all zeros."""
-    table = action_cpg_table() if cpg_table is None else cpg_table
+def cpg_command(actions: np.ndarray, cpg_table: np.ndarray) -> np.ndarray:
+    """The commanded CPG parameters [R_1..3, X_1..3, f] (..., 7) of action indices (STOP: all zeros)."""
     a = np.asarray(actions)
-    out = table[np.where(a == STOP, 0, a)]
+    out = cpg_table[np.where(a == STOP, 0, a)]
     return np.where((a == STOP)[..., None], 0.0, out)
 
 
@@ -180,15 +179,15 @@ class ReferenceDynamics(Dynamics):
         self.drift_rad_per_cm = robot.drift_rad_per_cm
         self.speed_grid = delta_p.reshape(len(SPEED_LEVELS), len(TURNS))
         self.turn_grid = (dpsi - robot.drift_rad_per_cm * delta_p).reshape(len(SPEED_LEVELS), len(TURNS))
-        self.zeta_per_s = (robot.zeta_r_per_s, robot.zeta_x_per_s)
-        self.dt_s = dt_s
+        self.lag = CPGLag((robot.zeta_r_per_s, robot.zeta_x_per_s), dt_s)
+        self.cpg_table = action_cpg_table()
         self.level_amplitude = CPG_AMPLITUDE_RAD[:: len(TURNS), 2]
         """R_3 of the low, middle and high speed level (increasing)."""
         self.turn_offset = -CPG_OFFSET_RAD[: len(TURNS), 0]
         """-X_1 of the five turns, sharp left to sharp right (increasing)."""
 
     def motion(self, actions, state):
-        x, end = fs_inputs(cpg_command(actions), state, "cpg-state", self.zeta_per_s, self.dt_s)
+        x, end = self.lag.step(cpg_command(actions, self.cpg_table), state)
         amplitude, offset = x[..., 2], x[..., 3]
         level = np.interp(amplitude, self.level_amplitude, np.arange(len(self.level_amplitude), dtype=float))
         turn = np.interp(-offset, self.turn_offset, np.arange(len(self.turn_offset), dtype=float))
@@ -305,21 +304,25 @@ def fs_model(path: str | Path) -> FsModel:
     return _cached_model(str(p), p.stat().st_mtime_ns)
 
 
-def fs_inputs(commands: np.ndarray, state: np.ndarray, inputs: str, zeta_per_s, dt_s: float):
-    """F_s's inputs (..., 7) for commanded CPG parameters (..., 7), and the CPG state (R, X) at the step's end.
+class CPGLag:
+    """Eq. (1)'s first-order lags of R_1..3 and X_1..3 over one step, at rates (zeta_r, zeta_x)."""
 
-    'cpg-state': the amplitudes and offsets are the exact means over the step of Eq. (1)'s
-    first-order lags from `state` (..., 6) towards the command; f is the commanded frequency.
-    'command': the commanded parameters themselves (the state still follows the lags).
-    """
-    rates = np.repeat(np.asarray(zeta_per_s, dtype=float), 3)
-    decay, mean_weight = lag_weights(rates, dt_s)
-    target = commands[..., :6]
-    end = target + (state - target) * decay
-    if inputs == "command":
-        return commands, end
-    mean = target + (state - target) * mean_weight
-    return np.concatenate([mean, commands[..., 6:]], axis=-1), end
+    def __init__(self, zeta_per_s, dt_s: float) -> None:
+        self.decay, self.mean_weight = lag_weights(np.repeat(np.asarray(zeta_per_s, dtype=float), 3), dt_s)
+
+    def step(self, commands: np.ndarray, state: np.ndarray, inputs: str = "cpg-state"):
+        """F_s's inputs (..., 7) for commanded CPG parameters (..., 7), and the CPG state (R, X) at the step's end.
+
+        'cpg-state': the amplitudes and offsets are the exact means over the step of the lags
+        from `state` (..., 6) towards the command; f is the commanded frequency.
+        'command': the commanded parameters themselves (the state still follows the lags).
+        """
+        target = commands[..., :6]
+        end = target + (state - target) * self.decay
+        if inputs == "command":
+            return commands, end
+        mean = target + (state - target) * self.mean_weight
+        return np.concatenate([mean, commands[..., 6:]], axis=-1), end
 
 
 class LearnedDynamics(Dynamics):
@@ -329,11 +332,11 @@ class LearnedDynamics(Dynamics):
 
     def __init__(self, model: FsModel, dt_s: float) -> None:
         self.model = model
-        self.dt_s = dt_s
+        self.lag = CPGLag(model.zeta_per_s, dt_s)
 
     def motion(self, actions, state):
         commands = cpg_command(actions, self.model.action_cpg)
-        x, end = fs_inputs(commands, state, self.model.inputs, self.model.zeta_per_s, self.dt_s)
+        x, end = self.lag.step(commands, state, self.model.inputs)
         y = self.model.predict(x)
         stopped = actions == STOP
         # A stopped fish does not swim (as in every mode); its CPG state still winds down.
