@@ -1,4 +1,10 @@
-"""agents: the controllers that map a fish's observation to a CPG action, and how to load them by name."""
+"""agents: what runs on a robot, with numpy alone — controllers, policy files, the per-fish controller process.
+
+The classical reference (`classical`), the exploring controller (`explore`), network inputs
+(`features`), the on-board filter (`obs_filter`), numpy policy files (`policy_file`) and
+`load_policy` (`registry`), evaluation (`evaluate`), and the process (`controller`).
+Everything torch — C2VDN, the baselines, training — is in `agents.learn`, which nothing here imports.
+"""
 
 from agents.classical import ClassicalController
 from agents.policy_file import NumpyPolicy

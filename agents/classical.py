@@ -14,6 +14,7 @@ means speed up; e_i > +band picks the high speed, e_i < -band the low one, else 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -35,6 +36,8 @@ class ClassicalController:
     """g in w_ij = clip(g cos phi_ij, -1, 1): how sharply 'ahead' and 'behind' are told apart."""
     left_turn_negative: bool = True
     """Table I's sign convention, as in simhub.ModelConfig."""
+    takes_fish_ids: ClassVar[bool] = False
+    """Every fish runs the same law: `act` needs no fish ids."""
 
     def __post_init__(self) -> None:
         require_positive("perceptual_radius_cm", self.perceptual_radius_cm)
@@ -46,6 +49,9 @@ class ClassicalController:
     def name(self) -> str:
         """The policy name every command accepts."""
         return "classical"
+
+    def reset(self) -> None:
+        """Nothing to forget: the law is a pure function of the observation."""
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Action indices (...,) for observations (..., 11)."""

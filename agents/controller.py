@@ -17,8 +17,11 @@ import numpy as np
 
 from simhub.errors import ShoalError
 from simhub.observation import OBS_LAYOUT_VERSION
-from simhub.protocol import SAFE_STOP, FishAction, FishObservation, Keys, MessageError, cpg_parameters
-from simhub.transport import RejectLog
+from simhub.wire.cpg import SAFE_STOP, cpg_parameters
+from simhub.wire.keys import Keys
+from simhub.wire.messages import FishAction, FishObservation
+from simhub.wire.schema import MessageError
+from simhub.wire.session import RejectLog
 
 log = logging.getLogger("shoal.agent")
 
@@ -37,7 +40,6 @@ class FishController:
         self.fish_id = int(fish_id)
         self.policy = policy
         self.last_step = -1
-        self._takes_ids = getattr(policy, "takes_fish_ids", False)  # e.g. a learned policy picks its stream by id
 
     def on_observation(self, msg: FishObservation) -> FishAction:
         """The action answering `msg`; MessageError if it is another fish's, stale, or of another layout."""
@@ -48,11 +50,10 @@ class FishController:
         if msg.step <= self.last_step:
             if msg.step != 0:
                 raise MessageError("stale", f"step {msg.step} after step {self.last_step}")
-            if hasattr(self.policy, "reset"):
-                self.policy.reset()  # step 0 again: a new run started, a stateful policy starts afresh
+            self.policy.reset()  # step 0 again: a new run started, a stateful policy starts afresh
         self.last_step = msg.step
         obs = np.asarray(msg.values, dtype=np.float64)[None, :]
-        if self._takes_ids:
+        if self.policy.takes_fish_ids:  # e.g. a learned policy picks its stream by id
             action = int(self.policy.act(obs, fish_ids=[self.fish_id])[0])
         else:
             action = int(self.policy.act(obs)[0])

@@ -8,13 +8,32 @@ each error; "collisions" is the total over the K episodes.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from simhub.config import ModelConfig, TaskConfig
 from simhub.episode import Policy, run_episodes
+from simhub.formation import DEFAULT_RADIUS_CM
 from simhub.metrics import WINDOWS
 
 ERROR_KEYS = ("err_t", "err_f", "err_t_rms", "err_f_rms")
+
+
+@dataclass(frozen=True)
+class EvalSettings:
+    """The paper's scalability experiment; every field is an option of `shoal eval`."""
+
+    fish_counts: tuple[int, ...] = (4, 10)
+    """Fish counts evaluated (the paper: 4 and 10)."""
+    radius_cm: float = DEFAULT_RADIUS_CM
+    """Target radius R_C (the paper: 80 cm)."""
+    episodes: int = 10
+    """Episodes per fish count."""
+    steps: int = 1500
+    """Steps per episode (1500 = 60 s)."""
+    seed: int = 0
+    """Seed of the first episode; episode e is seeded seed + e."""
 
 
 def evaluate(

@@ -11,6 +11,7 @@ so a recorded run replays action for action (`shoal replay verify`).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 
@@ -30,7 +31,7 @@ class ExploringController:
     seed: int = 0
     """Seed of the exploration; fish f draws from generator (seed, f)."""
     classical: ClassicalController = field(default_factory=ClassicalController)
-    takes_fish_ids = True
+    takes_fish_ids: ClassVar[bool] = True
     """`act` takes the fish ids, so each fish process explores on its own generator."""
 
     def __post_init__(self) -> None:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
@@ -59,7 +60,7 @@ def _dense_stack(x: np.ndarray, layers: list[tuple[np.ndarray, np.ndarray]], per
 class NumpyPolicy:
     """A trained policy run with numpy alone: `act` maps (..., N, 11) observations to (..., N) actions."""
 
-    takes_fish_ids = True
+    takes_fish_ids: ClassVar[bool] = True
     """`act` takes the fish ids: fish i uses stream i mod n_streams."""
 
     def __init__(self, weights: PolicyWeights, meta: dict) -> None:

@@ -25,8 +25,8 @@ sys.path.insert(0, str(ROOT))
 from replay.recording import read_recording  # noqa: E402
 from replay.recover import recover  # noqa: E402
 from shoal.launch import Child, free_endpoint  # noqa: E402
-from simhub.protocol import FishAction  # noqa: E402
-from simhub.transport import client_session  # noqa: E402
+from simhub.wire.messages import FishAction  # noqa: E402
+from simhub.wire.session import client_session  # noqa: E402
 
 
 def quiet(_line: str) -> None:

@@ -28,8 +28,10 @@ sys.path.insert(0, str(ROOT))
 from replay.recording import read_recording  # noqa: E402
 from replay.verify import verify  # noqa: E402
 from shoal.launch import Child, LaunchSettings, cpu_s, free_endpoint, launch  # noqa: E402
-from simhub.protocol import FishAction, FishObservation, Keys, cpg_parameters  # noqa: E402
-from simhub.transport import client_session  # noqa: E402
+from simhub.wire.cpg import cpg_parameters  # noqa: E402
+from simhub.wire.keys import Keys  # noqa: E402
+from simhub.wire.messages import FishAction, FishObservation  # noqa: E402
+from simhub.wire.session import client_session  # noqa: E402
 
 
 def quiet(_line: str) -> None:

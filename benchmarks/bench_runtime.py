@@ -27,8 +27,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from shoal.launch import Child, LaunchSettings, free_endpoint, launch  # noqa: E402
-from simhub.protocol import FishObservation, Keys  # noqa: E402
-from simhub.transport import client_session  # noqa: E402
+from simhub.wire.keys import Keys  # noqa: E402
+from simhub.wire.messages import FishObservation  # noqa: E402
+from simhub.wire.session import client_session  # noqa: E402
 
 
 def quiet(_line: str) -> None:

@@ -28,38 +28,34 @@ sys.path.insert(0, str(ROOT))
 from agents.classical import ClassicalController  # noqa: E402
 from shoal.launch import LaunchSettings, launch  # noqa: E402
 from simhub import ModelConfig, Pool  # noqa: E402
-from simhub.camera import CameraConfig, TrackingScore, camera_frame  # noqa: E402
-from simhub.formation import Formation  # noqa: E402
-from simhub.protocol import CameraFrame, StartPoses  # noqa: E402
-from tracker.node import TrackerNode, tracked_poses  # noqa: E402
+from simhub.camera import CameraConfig, camera_frame  # noqa: E402
+from simhub.formation import DEFAULT_RADIUS_CM, Formation  # noqa: E402
+from simhub.wire.messages import CameraFrame, StartPoses  # noqa: E402
+from tracker.node import TrackerNode  # noqa: E402
+from tracker.score import rehearse  # noqa: E402
 
 
 def offline(n: int, frames: int, camera: CameraConfig, seed: int = 0) -> dict:
     """Track n fish for `frames` frames; the tracking figures and the time per frame."""
-    pool = Pool(n, formation=Formation.make(n, 80.0), seed=seed)
-    obs = pool.reset()
-    ids = np.arange(n)
-    node, score, policy, model = TrackerNode(), TrackingScore(), ClassicalController(), ModelConfig()
-    node.start(StartPoses(0, 0.0, ids.tolist(), pool.xy_cm[0].tolist(), pool.heading_rad[0].tolist()))
-    step_s = []
-    for k in tqdm(range(frames), desc=f"offline {n} fish", leave=False):
-        detections, truth = camera_frame(seed, 0, k, ids, pool.xy_cm[0], pool.heading_rad[0], camera, model)
-        t0 = time.perf_counter()
-        node.tracker.step(detections)
-        step_s.append(time.perf_counter() - t0)
-        poses = tracked_poses(node.tracker.poses(), k, 0.0).to_dict()
-        true_xy = {i: pool.xy_cm[0, i] for i in ids}
-        score.add_raw(detections, truth, true_xy)
-        score.add_poses(poses, true_xy, {i: float(pool.heading_rad[0, i]) for i in ids})
-        obs = pool.step(policy.act(obs)).obs
-    # Time of the whole frame (tracking + poses + observations), as the tracker process does it.
-    frame_s = []
+    out, _ = rehearse(ClassicalController(), n, frames, camera, seed)
+    # Time of the tracker's step alone, and of the whole frame (tracking + poses + observations) as the tracker
+    # process does it, each on its own tracker over the same frames of a fresh run.
+    pool = Pool(n, formation=Formation.make(n, DEFAULT_RADIUS_CM), seed=seed)
+    pool.reset()
+    ids, model = np.arange(n), ModelConfig()
+    start = StartPoses(0, 0.0, ids.tolist(), pool.xy_cm[0].tolist(), pool.heading_rad[0].tolist())
+    bare, node = TrackerNode(), TrackerNode()
+    bare.start(start)
+    node.start(start)
+    step_s, frame_s = [], []
     for k in range(min(frames, 2000)):
         detections, _ = camera_frame(seed, 0, k, ids, pool.xy_cm[0], pool.heading_rad[0], camera, model)
         t0 = time.perf_counter()
+        bare.tracker.step(detections)
+        t1 = time.perf_counter()
         node.on_frame(CameraFrame(k, 0.0, detections))
-        frame_s.append(time.perf_counter() - t0)
-    out = score.summary()
+        step_s.append(t1 - t0)
+        frame_s.append(time.perf_counter() - t1)
     out.update(
         fish=n,
         frames=frames,

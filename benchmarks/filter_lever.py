@@ -15,14 +15,14 @@ import multiprocessing
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from agents.reproduce import ALGORITHM_ORDER, ReproduceSettings
+from agents.learn.reproduce import ALGORITHM_ORDER, ReproduceSettings
 
 
 def run(algo: str, seed: int, smoothing: float, out: Path) -> dict:
     """Train one algorithm with the filter and evaluate it as reproduce does."""
     from agents import load_policy
     from agents.evaluate import evaluate
-    from agents.train import TrainSettings, train
+    from agents.learn.train import TrainSettings, train
 
     s = ReproduceSettings()
     result = train(TrainSettings(algo=algo, seed=seed, obs_smoothing=smoothing), out / algo, progress=False)

@@ -1,1 +1,4 @@
-"""replay: records every message to MCAP, plays it back and re-runs a recording bit-for-bit (not built yet)."""
+"""replay: every message to MCAP and back — record, read, info, play, verify bit for bit, plot, recover, Foxglove.
+
+Also F_s from recordings: the motion samples (`replay.fs_samples`) and their fit (`replay.fit_fs`, torch).
+"""

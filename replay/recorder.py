@@ -26,7 +26,8 @@ from mcap.writer import CompressionType, Writer
 
 from replay.foxglove import SCENE_UPDATE, SceneEncoder, scene_update_schema
 from simhub.errors import ShoalError
-from simhub.protocol import MESSAGE_TYPES, Keys, LivelinessChange
+from simhub.wire.keys import Keys
+from simhub.wire.messages import MESSAGE_TYPES, LivelinessChange
 
 log = logging.getLogger("shoal.record")
 

@@ -67,3 +67,12 @@ def recover(broken: str | Path, fixed: str | Path) -> dict:
         "complete": stopped_by is None,
         "stopped_at": stopped_by,
     }
+
+
+def format_recovered(kept: dict) -> str:
+    """One line: what `recover` kept and where."""
+    state = "it was complete" if kept["complete"] else f"stopped at the damage ({kept['stopped_at']})"
+    return (
+        f"kept {kept['messages']} messages on {kept['channels']} channels, {kept['span_s']:.2f} s of recording, "
+        f"in {kept['file']}; {state}"
+    )

@@ -2,7 +2,7 @@
 
 (a) Controllers: each fish's recorded observations go, in recorded order, through a fresh
     `FishController` with the run's policy; every action it answered must be the recorded one.
-(b) Simulator: the hub's own `SwarmSim` is driven with the recorded seed, membership,
+(b) Simulator: the hub's own `simhub.swarm.SwarmSim` is driven with the recorded seed, membership,
     formations and applied actions; every recorded state (poses) and every recorded
     observation (values and neighbours) must be reproduced exactly.
 
@@ -11,6 +11,7 @@ The first divergence is reported as {check, step, fish, field, recorded, replaye
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import dataclass, field
 
@@ -37,6 +38,15 @@ class Verdict:
         """Remember a divergence if it is the first."""
         if self.first_divergence is None:
             self.first_divergence = where
+
+    def format(self) -> str:
+        """The verdict as text: OK or DIVERGED, what was checked, notes, and the first divergence."""
+        checked = ", ".join(f"{n} {k}" for k, n in self.checked.items())
+        lines = [f"{'OK' if self.ok else 'DIVERGED'}: checked {checked} in {self.wall_s:.2f} s"]
+        lines += [f"note: {note}" for note in self.notes]
+        if not self.ok:
+            lines.append(f"first divergence: {json.dumps(self.first_divergence)}")
+        return "\n".join(lines)
 
     def to_dict(self) -> dict:
         """{"ok", "checked", "first_divergence", "notes", "wall_s"}."""
@@ -81,7 +91,8 @@ def verify(path, policy: str | None = None, recording: Recording | None = None) 
 def _verify_controllers(rec: Recording, observations: list[dict], policy_name: str, verdict: Verdict) -> None:
     from agents.controller import FishController
     from agents.registry import load_policy
-    from simhub.protocol import FishObservation, MessageError
+    from simhub.wire.messages import FishObservation
+    from simhub.wire.schema import MessageError
 
     answered: dict[tuple[int, int], dict] = {}
     for a in rec.of_type("shoal.FishAction"):
@@ -111,15 +122,16 @@ def _verify_controllers(rec: Recording, observations: list[dict], policy_name: s
 
 
 def _verify_simulator(states: list[dict], observations: list[dict], info: dict, verdict: Verdict) -> None:
+    from simhub.actions import STOP
     from simhub.config import ModelConfig
-    from simhub.hub import HubSettings, SwarmSim
-    from simhub.protocol import FormationMessage
+    from simhub.swarm import SwarmSettings, SwarmSim
+    from simhub.wire.messages import FormationMessage
 
     seed = int(states[0]["seed"])
     model = ModelConfig(dynamics=info.get("dynamics") or "table")
     first = states[0]["formation"]
     sim = SwarmSim(
-        HubSettings(seed=seed, radius_cm=first["radius_cm"], centre_cm=tuple(first["centre_cm"]), model=model)
+        SwarmSettings(seed=seed, radius_cm=first["radius_cm"], centre_cm=tuple(first["centre_cm"]), model=model)
     )
     obs_by_step: dict[int, dict[int, dict]] = {}
     for o in observations:
@@ -130,37 +142,45 @@ def _verify_simulator(states: list[dict], observations: list[dict], info: dict, 
         if k != expected_step:
             verdict.diverge(check="simulator", step=k, fish=None, field="step", recorded=k, replayed=expected_step)
             return
-        sim.step = k
         f = state["formation"]
-        spec = FormationMessage(0.0, list(f["centre_cm"]), f["radius_cm"], list(f["slots_rad"]), f["name"])
-        if sim.members != state["fish"]:
-            sim.formation_spec = spec  # the new members' formation, as the hub resolved it
-            sim.set_members(state["fish"])
-        else:
-            sim.set_formation(spec)
-        replayed = sim.state(0.0, None, [])
-        for name in ("xy_cm", "heading_rad"):
-            for i, fish in enumerate(state["fish"]):
-                if getattr(replayed, name)[i] != state[name][i]:
-                    verdict.diverge(check="simulator", step=k, fish=fish, field=name, recorded=state[name][i],
-                                    replayed=getattr(replayed, name)[i])  # fmt: skip
-                    return
-        verdict.checked["states"] += 1
-        recorded_obs = obs_by_step.get(k, {})
-        for msg in sim.observations(0.0):
-            raw = recorded_obs.get(msg.fish)
-            if raw is None:
-                continue
-            for name in ("values", "neighbours"):
-                if getattr(msg, name) != raw[name]:
-                    index = next(
-                        i for i, (a, b) in enumerate(zip(getattr(msg, name), raw[name], strict=True)) if a != b
-                    )
-                    verdict.diverge(check="simulator", step=k, fish=msg.fish, field=f"{name}[{index}]",
-                                    recorded=raw[name][index], replayed=getattr(msg, name)[index])  # fmt: skip
-                    return
-            verdict.checked["observations"] += 1
+        sim.seek(
+            k,
+            state["fish"],
+            FormationMessage(0.0, list(f["centre_cm"]), f["radius_cm"], list(f["slots_rad"]), f["name"]),
+        )
+        if not _states_agree(sim, state, verdict) or not _observations_agree(sim, obs_by_step.get(k, {}), verdict):
+            return
         if state["action"] is None:
             break
-        sim.advance({fish: a for fish, a in zip(state["fish"], state["action"], strict=True) if a != -1})
+        sim.advance({fish: a for fish, a in zip(state["fish"], state["action"], strict=True) if a != STOP})
         expected_step = k + 1
+
+
+def _states_agree(sim, state: dict, verdict: Verdict) -> bool:
+    """Every recorded pose of a state against the replayed one; False at the first divergence."""
+    replayed = sim.state(0.0, None, [])
+    for name in ("xy_cm", "heading_rad"):
+        for i, fish in enumerate(state["fish"]):
+            if getattr(replayed, name)[i] != state[name][i]:
+                verdict.diverge(check="simulator", step=state["step"], fish=fish, field=name,
+                                recorded=state[name][i], replayed=getattr(replayed, name)[i])  # fmt: skip
+                return False
+    verdict.checked["states"] += 1
+    return True
+
+
+def _observations_agree(sim, recorded_obs: dict[int, dict], verdict: Verdict) -> bool:
+    """Every recorded observation of a step against the replayed one; False at the first divergence."""
+    for msg in sim.observations(0.0):
+        raw = recorded_obs.get(msg.fish)
+        if raw is None:
+            continue
+        for name in ("values", "neighbours"):
+            mine, theirs = getattr(msg, name), raw[name]
+            if mine != theirs:
+                index = next(i for i, (a, b) in enumerate(zip(mine, theirs, strict=True)) if a != b)
+                verdict.diverge(check="simulator", step=msg.step, fish=msg.fish, field=f"{name}[{index}]",
+                                recorded=theirs[index], replayed=mine[index])  # fmt: skip
+                return False
+        verdict.checked["observations"] += 1
+    return True

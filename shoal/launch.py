@@ -20,11 +20,14 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from agents.controller import WATCHDOG_S
+from shoal.process import PARENT_ENV, install_stop_signals
+from simhub.actions import STEP_HZ
 from simhub.errors import ShoalError
-from simhub.protocol import MODES
+from simhub.formation import DEFAULT_RADIUS_CM
+from simhub.wire.keys import DEFAULT_NAMESPACE
+from simhub.wire.messages import MODES
 
-PARENT_ENV = "SHOAL_PARENT_PID"
-"""Set for every child: the child asks the kernel for SIGTERM when this process dies."""
 STOP_GRACE_S = 5.0
 """How long a child gets to exit after SIGTERM before it is killed."""
 STARTING_AT_ONCE = 4
@@ -44,18 +47,21 @@ class LaunchSettings:
     listen: str | None = None
     """Router endpoint; None picks a free loopback port."""
     record: str | None = None
-    radius_cm: float = 80.0
+    radius_cm: float = DEFAULT_RADIUS_CM
     slots: str = "equal"
-    hz: float = 25.0
+    hz: float = STEP_HZ
+    """Realtime step rate."""
     deadline_s: float = 1.0
-    watchdog_s: float = 1.0
-    namespace: str = "shoal"
+    """Lockstep: how long the hub waits for a step's actions."""
+    watchdog_s: float = WATCHDOG_S
+    """How long an agent waits for an observation before it sends the safe stop."""
+    namespace: str = DEFAULT_NAMESPACE
     start_timeout_s: float = 60.0
     plot: str | None = None
     respawn: bool = False
     """Restart agents that die, with a back-off; the hub keeps their fish stopped meanwhile (--on-leave stop)."""
     secure: bool = False
-    """Per-fish credentials and access control in the router (simhub.security)."""
+    """Per-fish credentials and access control in the router (simhub.wire.security)."""
     source: str = "hub"
     """'hub': the hub observes; 'tracker': the hub publishes camera frames and a tracker process observes."""
     hub_args: list[str] = field(default_factory=list)
@@ -99,22 +105,6 @@ def cpu_s(pid: int) -> float | None:
     except (FileNotFoundError, ProcessLookupError, PermissionError):
         return None
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
-def die_with_parent() -> None:
-    """In a child of the launcher: ask Linux for SIGTERM when the launcher dies (no orphans)."""
-    parent = os.environ.get(PARENT_ENV)
-    if not parent or not sys.platform.startswith("linux"):
-        return
-    import ctypes
-
-    pr_set_pdeathsig = 1
-    try:
-        ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
-    except (OSError, AttributeError):
-        return
-    if os.getppid() != int(parent):  # the launcher died before the request was in place
-        os.kill(os.getpid(), signal.SIGTERM)
 
 
 class Child:
@@ -194,18 +184,17 @@ def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = N
             print(line, file=sys.stderr, flush=True)
 
     sink = sink or default_sink
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda *_: stop.set())
+    install_stop_signals(stop)
     endpoint = settings.listen or free_endpoint()
     children: list[Child] = []
     agents: list[Child] = []
     restarts: dict[int, int] = {}
     with tempfile.TemporaryDirectory(prefix="shoal-launch-") as tmp:
         summary_path = Path(tmp) / "hub-summary.json"
+        tracker_summary_path = Path(tmp) / "tracker-summary.json"
         creds: dict[str, list[str]] = {}
         if settings.secure:
-            from simhub.security import make_keys
+            from simhub.wire.security import make_keys
 
             files = make_keys(Path(tmp) / "keys", settings.fish, endpoint, settings.namespace)
             creds = {role: ["--config", str(path)] for role, path in files.items()}
@@ -244,6 +233,9 @@ def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = N
                     endpoint,
                     "--namespace",
                     settings.namespace,
+                    "--score",
+                    "--summary",
+                    str(tracker_summary_path),
                     *settings.tracker_args,
                 ]
                 tracker = Child("tracker", tracker_argv, sink)
@@ -309,6 +301,8 @@ def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = N
             what = "interrupted before the hub finished" if interrupted else f"the hub exited with code {hub_code}"
             raise ShoalError(f"launch failed: {what}" + (f"; its last lines:\n{tail}" if tail else ""))
         summary = json.loads(summary_path.read_text())
+        if settings.source == "tracker":
+            summary["tracking"] = _tracking(summary, tracker_summary_path)
     summary["endpoint"] = endpoint
     summary["interrupted"] = interrupted
     summary["agents"] = [
@@ -342,3 +336,32 @@ def _wait_ready(child: Child, timeout_s: float, stop: threading.Event) -> None:
         if child.popen.poll() is not None or time.monotonic() > deadline or stop.is_set():
             tail = "; ".join(child.lines[-3:])
             raise ShoalError(f"{child.name} did not start: {tail or 'no output'}")
+
+
+def _tracking(hub_summary: dict, tracker_summary: Path) -> dict | None:
+    """The tracker's score against the truth, with the camera's own error (the hub's) beside it."""
+    if not tracker_summary.exists():
+        return None
+    tracking = json.loads(tracker_summary.read_text()).get("tracking") or {}
+    return {**tracking, "raw_rmse_cm": hub_summary.get("camera", {}).get("raw_rmse_cm")}
+
+
+def format_summary(summary: dict) -> str:
+    """The launch summary as text: steps, error ROWs, step time, refusals, and each agent's pid and peak RSS."""
+    from simhub.metrics import format_rows
+
+    lines = [f"{summary['steps']} steps, {summary['mode']}, seed {summary['seed']}, fish {summary['fish']}"]
+    if summary["results"]:
+        lines.append(format_rows(summary["results"], summary["radius_cm"]))
+    step = summary["step_ms"]
+    if step["median"] is not None:
+        lines.append(
+            f"step time: median {step['median']:.2f} ms, p99 {step['p99']:.2f} ms; late steps {summary['late_steps']}"
+        )
+    if summary["rejected"]:
+        lines.append(f"messages refused by the hub: {summary['rejected']}")
+    lines.append(f"{'agent':>5} {'pid':>8} {'peak RSS MB':>12}")
+    for a in summary["agents"]:
+        rss = "?" if a["rss_mb"] is None else f"{a['rss_mb']:.1f}"
+        lines.append(f"{a['id']:>5} {a['pid']:>8} {rss:>12}")
+    return "\n".join(lines)

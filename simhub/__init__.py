@@ -1,4 +1,11 @@
-"""simhub: the fish model, the circle-formation task, the batched simulated pool, and its PettingZoo face."""
+"""simhub: the fish model and the circle-formation task, the batched simulated pool, and the hub that serves it.
+
+Three layers, each importing only the ones before it (docs/architecture.md):
+- the model, this folder's modules: actions, CPG, dynamics, noise, formation, the one
+  observation code, reward, metrics, the batched `Pool`, episodes, the PettingZoo env;
+- `simhub.wire`: the wire contract (keys, typed messages, schemas) and Zenoh sessions, router, credentials;
+- the nodes: `simhub.swarm` (the simulator of one run, network-free) and `simhub.hub` (it, on Zenoh).
+"""
 
 from simhub.actions import ACTIONS, N_ACTIONS, STEP_HZ, Action, action, action_index
 from simhub.config import ModelConfig, TaskConfig

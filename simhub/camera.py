@@ -1,4 +1,4 @@
-"""The simulated overhead camera (noisy, unlabelled detections from true poses) and scoring a tracker against the truth.
+"""The simulated overhead camera: noisy, unlabelled detections from true poses, and the error of those detections.
 
 A detection of fish i is its true position plus the paper's observation error e_O (a
 magnitude N(4, 0.5) cm in a uniform direction, as for the hub's observations), its heading
@@ -23,8 +23,6 @@ from simhub.geometry import TWO_PI, wrap_angle
 _CAMERA_CHANNELS = (10, 11, 12, 13, 14, 15)
 _CLUTTER_LANE = noise.EPISODE_LANE + 1
 MAX_CLUTTER = 64
-MATCH_CM = 20.0
-"""A track is matched to a true fish (for counting ID switches) only within this distance."""
 """At most this many false detections in one frame."""
 
 
@@ -116,79 +114,21 @@ def _order_keys(key: np.ndarray, n: int) -> np.ndarray:
     return noise.uniforms(key, noise.lane_keys(np.array([_CLUTTER_LANE + 1]), tuple(range(n))))[0, 0]
 
 
-class TrackingScore:
-    """Accumulates a tracker's errors against the truth: RMSE (filtered and raw), heading RMSE, ID switches, NEES."""
+class CameraError:
+    """The simulated camera's own position error: each true detection against its fish's true position."""
 
     def __init__(self) -> None:
-        self.position_sq: list[float] = []
-        self.raw_sq: list[float] = []
-        self.heading_sq: list[float] = []
-        self.nees: list[float] = []
-        self.id_switches = 0
-        self.lost_frames = 0
+        self.squared_cm2: list[float] = []
         self.frames = 0
-        self._wrong: dict[int, bool] = {}
 
-    def add_raw(self, detections: list[dict], truth: list[int | None], true_xy: dict[int, np.ndarray]) -> None:
-        """The error of every true detection of a frame."""
+    def add(self, detections: list[dict], truth: list[int | None], true_xy: dict[int, np.ndarray]) -> None:
+        """The error of every true detection of a frame (clutter, whose truth is None, is skipped)."""
+        self.frames += 1
         for d, f in zip(detections, truth, strict=True):
             if f is not None:
-                self.raw_sq.append(float(np.sum((np.array([d["x_cm"], d["y_cm"]]) - true_xy[f]) ** 2)))
-
-    def add_poses(self, poses: dict, true_xy: dict[int, np.ndarray], true_heading: dict[int, float]) -> None:
-        """One TrackedPoses message (as a dict) against the true poses of its frame."""
-        self.frames += 1
-        ids = [f for f in true_xy]
-        truth_xy = np.array([true_xy[f] for f in ids])
-        for f, xy, h, cov, status in zip(
-            poses["fish"], poses["xy_cm"], poses["heading_rad"], poses["covariance_xy_cm2"], poses["status"],
-            strict=True,
-        ):  # fmt: skip
-            if f not in true_xy:
-                continue
-            if status == "lost":
-                self.lost_frames += 1
-                continue
-            err = np.asarray(xy) - true_xy[f]
-            self.position_sq.append(float(err @ err))
-            self.heading_sq.append(float(wrap_angle(np.array(h - true_heading[f])) ** 2))
-            p = np.array([[cov[0], cov[1]], [cov[1], cov[2]]])
-            try:
-                self.nees.append(float(err @ np.linalg.solve(p, err)))
-            except np.linalg.LinAlgError:
-                pass
-        self._count_switches(poses, ids, truth_xy)
-
-    def _count_switches(self, poses: dict, ids: list[int], truth_xy: np.ndarray) -> None:
-        """An ID switch: the true fish a track is matched to (globally, within MATCH_CM) changes away from its own."""
-        from scipy.optimize import linear_sum_assignment
-
-        tracks = [(f, xy) for f, xy, status in zip(poses["fish"], poses["xy_cm"], poses["status"], strict=True)
-                  if status != "lost"]  # fmt: skip
-        if not tracks:
-            return
-        d = np.linalg.norm(np.array([xy for _, xy in tracks])[:, None, :] - truth_xy[None, :, :], axis=-1)
-        rows, cols = linear_sum_assignment(d)
-        for r, c in zip(rows, cols, strict=True):
-            if d[r, c] > MATCH_CM:
-                continue
-            f, matched = tracks[r][0], ids[c]
-            if matched != f and not self._wrong.get(f, False):
-                self.id_switches += 1  # the track of f now follows another fish
-            self._wrong[f] = matched != f
+                self.squared_cm2.append(float(np.sum((np.array([d["x_cm"], d["y_cm"]]) - true_xy[f]) ** 2)))
 
     def summary(self) -> dict:
-        """{"rmse_cm", "raw_rmse_cm", "heading_rmse_rad", "id_switches", "nees", "frames", "lost_frames"}."""
-
-        def rms(values: list[float]) -> float | None:
-            return float(np.sqrt(np.mean(values))) if values else None
-
-        return {
-            "rmse_cm": rms(self.position_sq),
-            "raw_rmse_cm": rms(self.raw_sq),
-            "heading_rmse_rad": rms(self.heading_sq),
-            "id_switches": self.id_switches,
-            "nees": float(np.mean(self.nees)) if self.nees else None,
-            "frames": self.frames,
-            "lost_frames": self.lost_frames,
-        }
+        """{"frames", "detections", "raw_rmse_cm"}: the RMS position error of the detections, before any tracker."""
+        rms = float(np.sqrt(np.mean(self.squared_cm2))) if self.squared_cm2 else None
+        return {"frames": self.frames, "detections": len(self.squared_cm2), "raw_rmse_cm": rms}

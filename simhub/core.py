@@ -21,15 +21,54 @@ from simhub.actions import STOP, validate_actions
 from simhub.config import ModelConfig, TaskConfig
 from simhub.dynamics import make_dynamics
 from simhub.errors import ShoalError, require_finite
-from simhub.formation import POOL_CENTRE_CM, Formation, preset_slots, ring_neighbours, validate_n_fish
+from simhub.formation import POOL_CENTRE_CM, Formation, preset_slots, validate_n_fish
 from simhub.geometry import TWO_PI, wrap_angle
 from simhub.metrics import StepErrors, step_errors
-from simhub.observation import observe, reward
+from simhub.observation import OBS_SIZE, FormationObserver, Observation, reward
 
 # Noise channels of a step key: observation error at step k, motion error of step k -> k+1.
 _OBS_CHANNELS = (0, 1, 2)
 _MOTION_CHANNELS = (3, 4, 5)
 _RESET_CHANNELS = (6, 7, 8, 9)
+"""Start of an episode: angular position, offset d_i, heading alpha_i, slot arc."""
+
+
+def start_pose(
+    theta_rad: np.ndarray,
+    u_offset: np.ndarray,
+    u_heading: np.ndarray,
+    centre_cm: np.ndarray,
+    radius_cm: np.ndarray,
+    task: TaskConfig,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's start at angular position theta: d_i and alpha_i drawn from the task's ranges by uniforms.
+
+    theta, u_offset, u_heading (..., N); centre (..., 2) and radius (...) broadcast against them.
+    Returns xy (..., N, 2) cm and heading (..., N) rad.
+    """
+    lo, hi = task.start_offset_range_cm
+    d_i = lo + (hi - lo) * u_offset
+    lo, hi = task.start_heading_range_rad
+    alpha_i = lo + (hi - lo) * u_heading
+    rho = np.asarray(radius_cm)[..., None] - d_i
+    xy = np.asarray(centre_cm)[..., None, :] + rho[..., None] * np.stack(
+        [np.cos(theta_rad), np.sin(theta_rad)], axis=-1
+    )
+    heading = wrap_angle(theta_rad + task.direction_sign * 0.5 * np.pi + alpha_i)
+    return xy, heading
+
+
+def join_pose(
+    seed: int, fish_id: int, centre_cm: np.ndarray, radius_cm: float, task: TaskConfig
+) -> tuple[np.ndarray, float]:
+    """Where a fish joining a running pool starts: ((2,) xy cm, heading rad), a pure function of seed and id.
+
+    It is the pose an unordered reset (`start_order="random"`) of episode 0 would give fish `fish_id`.
+    """
+    key = noise.step_keys(np.array([seed]), np.array([0]), np.array([noise.RESET_STEP], dtype=np.uint64))
+    u = noise.uniforms(key, noise.lane_keys(np.array([fish_id]), _RESET_CHANNELS))[0, 0]
+    xy, heading = start_pose(TWO_PI * u[None, 0], u[None, 1], u[None, 2], np.asarray(centre_cm), radius_cm, task)
+    return xy[0], float(heading[0])
 
 
 class StepResult(NamedTuple):
@@ -81,10 +120,8 @@ class Pool:
             np.asarray(formation.centre_cm if formation else POOL_CENTRE_CM), (self.n_envs, 2)
         ).copy()
         self.radius_cm = np.full(self.n_envs, formation.radius_cm if formation else np.nan)
-        self.expected_cm = np.zeros((self.n_envs, self.n_fish, self.n_fish))
-        self._ring = None
-        if formation is not None:
-            self._refresh_formation()  # expected distances and ring order are known before the first reset
+        self.observer = FormationObserver.of(self.centre_cm, self.radius_cm, self.slot_angles_rad, self.task)
+        """The formation's observation inputs (d_hat_ij, ring order): known before the first reset if it is fixed."""
         self.seeds = np.asarray(seed, dtype=np.uint64) + np.arange(self.n_envs, dtype=np.uint64)
         self.episode = np.zeros(self.n_envs, dtype=np.uint64)
         self.step_count = np.zeros(self.n_envs, dtype=np.int64)
@@ -94,7 +131,7 @@ class Pool:
         """Per-fish state of the dynamics (simhub.dynamics): transient speed and turn, or the CPG's R and X."""
         self.observed_xy_cm = np.zeros_like(self.xy_cm)
         self.observed_heading_rad = np.zeros_like(self.heading_rad)
-        self.obs = np.zeros((self.n_envs, self.n_fish, 11))
+        self.obs = np.zeros((self.n_envs, self.n_fish, OBS_SIZE))
         self.neighbours = np.zeros((self.n_envs, self.n_fish, 2), dtype=np.int64)
         self._episodes_started = False
 
@@ -123,12 +160,12 @@ class Pool:
         )
 
     def _refresh_formation(self) -> None:
-        slots = self.slot_angles_rad
-        self.expected_cm = (
-            2.0 * self.radius_cm[:, None, None] * np.abs(np.sin(0.5 * (slots[:, :, None] - slots[:, None, :])))
-        )
-        if self.task.neighbours == "ring":
-            self._ring = ring_neighbours(slots, self.task.direction_sign)
+        self.observer = FormationObserver.of(self.centre_cm, self.radius_cm, self.slot_angles_rad, self.task)
+
+    @property
+    def expected_cm(self) -> np.ndarray:
+        """(B, N, N) expected distances d_hat_ij of the formation in force."""
+        return self.observer.expected_cm
 
     # --- episode start ---------------------------------------------------------------------
     def reset(self, seed: int | None = None, episode: int | None = None) -> np.ndarray:
@@ -163,13 +200,7 @@ class Pool:
             theta = s * np.take_along_axis(sorted_angles, rank, axis=-1)
         else:
             theta = TWO_PI * u[..., 0]
-        lo, hi = task.start_offset_range_cm
-        d_i = lo + (hi - lo) * u[..., 1]
-        lo, hi = task.start_heading_range_rad
-        alpha_i = lo + (hi - lo) * u[..., 2]
-        rho = self.radius_cm[:, None] - d_i
-        self.xy_cm = self.centre_cm[:, None, :] + rho[..., None] * np.stack([np.cos(theta), np.sin(theta)], axis=-1)
-        self.heading_rad = wrap_angle(theta + s * 0.5 * np.pi + alpha_i)
+        self.xy_cm, self.heading_rad = start_pose(theta, u[..., 1], u[..., 2], self.centre_cm, self.radius_cm, task)
         self.motion_state = self.dynamics.initial_state((self.n_envs, self.n_fish))
         self._apply_walls()
         self._observe()
@@ -263,32 +294,17 @@ class Pool:
         error_cm, n_heading = self._noise(self._obs_lanes, m.obs_noise_mean_cm, m.obs_noise_std_cm)
         self.observed_xy_cm = self.xy_cm + error_cm
         self.observed_heading_rad = wrap_angle(self.heading_rad + m.obs_heading_noise_std_rad * n_heading)
-        self.obs, self.neighbours = self._observe_poses(self.observed_xy_cm, self.observed_heading_rad)
+        self.obs, self.neighbours = self.observer.observe(self.observed_xy_cm, self.observed_heading_rad)
 
-    def observe_poses(self, xy_cm: np.ndarray, heading_rad: np.ndarray):
-        """The observation (values, neighbours) of the formation in force from given poses (B, N, 2), (B, N).
-
-        The tracker calls this with its filtered poses: one observation code for sim and pool.
-        """
-        return self._observe_poses(xy_cm, heading_rad)
-
-    def _observe_poses(self, xy_cm: np.ndarray, heading_rad: np.ndarray):
-        """The observation of the formation in force from the given poses."""
-        return observe(
-            xy_cm,
-            heading_rad,
-            self.centre_cm,
-            self.radius_cm,
-            self.expected_cm,
-            self.task.perceptual_radius_cm,
-            self.task.direction_sign,
-            self._ring,
-        )
+    def observe_poses(self, xy_cm: np.ndarray, heading_rad: np.ndarray) -> Observation:
+        """The observation (values, neighbours) of the formation in force from given poses (B, N, 2), (B, N)."""
+        return self.observer.observe(xy_cm, heading_rad)
 
     def true_observation(self) -> np.ndarray:
         """The observation the fish would have from their true poses, (B, N, 11)."""
-        return self._observe_poses(self.xy_cm, self.heading_rad).values
+        return self.observer.observe(self.xy_cm, self.heading_rad).values
 
     def errors(self) -> StepErrors:
         """Squared tracking and formation errors of the current true poses (metrics, not reward)."""
-        return step_errors(self.xy_cm, self.centre_cm, self.radius_cm, self.expected_cm, self._ring)
+        o = self.observer
+        return step_errors(self.xy_cm, o.centre_cm, o.radius_cm, o.expected_cm, o.ring)

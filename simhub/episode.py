@@ -12,13 +12,23 @@ from simhub.core import Pool
 from simhub.errors import ShoalError
 from simhub.formation import Formation
 from simhub.metrics import WINDOWS, error_row, near_pairs, step_errors, window_slice
+from simhub.observation import FormationObserver
 
 
 class Policy(Protocol):
-    """Anything that maps (..., N, 11) observations to (..., N) action indices."""
+    """Anything that maps (..., N, 11) observations to (..., N) action indices, and what it declares about itself."""
+
+    name: str
+    """What reports call it (e.g. 'classical', 'c2vdn-seed0')."""
+    takes_fish_ids: bool
+    """True if `act` takes `fish_ids=` (a learned policy picks its per-agent stream by fish id)."""
 
     def act(self, obs: np.ndarray) -> np.ndarray:
-        """Greedy action index (0..14) for each fish."""
+        """Greedy action index (0..14) for each fish; a policy that `takes_fish_ids` also takes `fish_ids=`."""
+        ...
+
+    def reset(self) -> None:
+        """Start afresh: a new episode or run (a stateless policy does nothing)."""
         ...
 
 
@@ -78,8 +88,7 @@ def run_episodes(
     formation = None if radius_cm is None else Formation.make(n_fish, radius_cm, slots)
     pool = Pool(n_fish, n_envs=episodes, seed=seed, model=model, task=task, formation=formation, slots=slots)
     obs = pool.reset()
-    if hasattr(policy, "reset"):
-        policy.reset()  # a stateful policy (an on-board filter) starts each evaluation afresh
+    policy.reset()  # a stateful policy (an on-board filter) starts each evaluation afresh
     n_pairs = n_fish * (n_fish - 1) // 2
     poses = np.zeros((steps + 1, episodes, n_fish, 3))
     tracking = np.zeros((steps + 1, episodes, n_fish))
@@ -129,17 +138,18 @@ def evaluate_poses(
     task: TaskConfig | None = None,
 ) -> EpisodeResult:
     """An EpisodeResult from true poses (T+1, N, 2) and (T+1, N) under one formation, e.g. from a recording."""
-    pool = Pool(formation.n_fish, formation=formation, task=task)  # for its expected distances and ring order
+    task = task or TaskConfig()
+    o = FormationObserver.of_formation(formation, task)
     t = len(xy_cm)
-    ring = None if pool._ring is None else np.broadcast_to(pool._ring, (t, *pool._ring.shape[1:]))
+    ring = None if o.ring is None else np.broadcast_to(o.ring, (t, *o.ring.shape[1:]))
     err = step_errors(
         xy_cm,
-        np.broadcast_to(pool.centre_cm, (t, 2)),
-        np.broadcast_to(pool.radius_cm, (t,)),
-        np.broadcast_to(pool.expected_cm, (t, *pool.expected_cm.shape[1:])),
+        np.broadcast_to(o.centre_cm, (t, 2)),
+        np.broadcast_to(o.radius_cm, (t,)),
+        np.broadcast_to(o.expected_cm, (t, *o.expected_cm.shape[1:])),
         ring,
     )
-    near = near_pairs(err.distances_cm, pool.task.body_width_cm)
+    near = near_pairs(err.distances_cm, task.body_width_cm)
     onsets = np.concatenate([[0], np.sum(near[1:] & ~near[:-1], axis=-1)])
     poses = np.concatenate([xy_cm, np.asarray(heading_rad)[..., None]], axis=-1)
     return EpisodeResult(formation, poses, err.tracking_sq_cm2, err.formation_sq_cm2, onsets, np.asarray(actions), seed)

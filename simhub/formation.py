@@ -16,6 +16,8 @@ from simhub.geometry import TWO_PI, chord_length
 
 POOL_CENTRE_CM = (150.0, 100.0)
 """Centre of the 300 x 200 cm pool in the pool frame (origin at a corner)."""
+DEFAULT_RADIUS_CM = 80.0
+"""R_C of the paper's evaluation (its scalability experiment), and the default of every command that runs a swarm."""
 
 PRESETS = ("equal", "equilateral", "isosceles_right", "right_30_60")
 """Named slot patterns: equal spacing for any N, and the paper's three triangles for N = 3."""
@@ -129,3 +131,29 @@ def ring_neighbours(slot_angles_rad: np.ndarray, direction: int) -> np.ndarray:
     ahead = np.take_along_axis(order, (rank + 1) % n, axis=-1)
     behind = np.take_along_axis(order, (rank - 1) % n, axis=-1)
     return np.stack([ahead, behind], axis=-1)
+
+
+def fitted_formation(
+    n_fish: int,
+    radius_cm: float,
+    slots_rad: list[float] | tuple[float, ...] | None,
+    centre_cm: tuple[float, float] = POOL_CENTRE_CM,
+    name: str = "custom",
+) -> Formation:
+    """The formation in force for `n_fish` fish: the given slots if there is one per fish, else equal spacing.
+
+    A swarm changes size while it runs; slots made for another count cannot be kept, so the
+    shape falls back to equal spacing on the same circle (the hub logs when it does).
+    """
+    n = max(int(n_fish), 2)
+    if slots_rad is None or len(slots_rad) != n:
+        return Formation(radius_cm, tuple(preset_slots("equal", n)), tuple(centre_cm), "equal")
+    return Formation(radius_cm, tuple(slots_rad), tuple(centre_cm), name)
+
+
+def slot_list(slots: str | list[float]) -> list[float] | None:
+    """A formation's slots as a formation message carries them: None for equal spacing (any fish count),
+    a triangle preset's three slot angles, or the given angles (rad)."""
+    if isinstance(slots, str):
+        return None if slots == "equal" else preset_slots(slots, 3).tolist()
+    return [float(s) for s in slots]

@@ -85,3 +85,17 @@ def window_slice(window: str, n_steps: int) -> slice:
     if window == "steady":
         return slice(n_steps // 2, n_steps)
     raise ValueError(f"window must be one of {', '.join(WINDOWS)}, got {window!r}")
+
+
+def format_rows(rows: list[dict], radius_cm: float) -> str:
+    """A plain table of error ROWs on a circle of `radius_cm`."""
+    lines = [
+        f"R_C = {radius_cm:.2f} cm; err_t, err_f in cm^2 (the paper's formulas), *_rms in cm",
+        f"{'fish':>4}  {'window':<7}{'err_t':>10}{'err_f':>10}{'err_t_rms':>11}{'err_f_rms':>11}{'collisions':>12}",
+    ]
+    for r in rows:
+        lines.append(
+            f"{r['fish']:>4}  {r['window']:<7}{r['err_t']:>10.3f}{r['err_f']:>10.3f}"
+            f"{r['err_t_rms']:>11.3f}{r['err_f_rms']:>11.3f}{r['collisions']:>12d}"
+        )
+    return "\n".join(lines)

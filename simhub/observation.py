@@ -14,11 +14,16 @@ d_hat_ij: expected distance (cm). Angles in rad, wrapped to [-pi, pi], CCW posit
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
-from simhub.geometry import bearing, wrap_angle
+from simhub.geometry import bearing, chord_length, wrap_angle
+
+if TYPE_CHECKING:
+    from simhub.config import TaskConfig
+    from simhub.formation import Formation
 
 OBS_LAYOUT_VERSION = 1
 """Bumped whenever the meaning or order of the observation values changes."""
@@ -126,6 +131,62 @@ def observe(
     values[..., 7:9] = bearing(xy_cm[..., None, :], nb_xy, own_heading)
     values[..., 9:11] = np.take_along_axis(expected_cm, nb, axis=-1)
     return Observation(values, nb)
+
+
+@dataclass(frozen=True)
+class FormationObserver:
+    """What an observation depends on besides the poses, for B environments: the target circle, d_hat_ij,
+    the neighbour rule, R_E and the travel direction. `Pool` and the tracker both observe through one."""
+
+    centre_cm: np.ndarray
+    """(B, 2) target circle centres."""
+    radius_cm: np.ndarray
+    """(B,) target radii R_C."""
+    expected_cm: np.ndarray
+    """(B, N, N) expected distances d_hat_ij: the chords between the slots."""
+    ring: np.ndarray | None
+    """(B, N, 2) slot neighbours ahead and behind ('ring' rule), or None for the two nearest (the paper)."""
+    perceptual_radius_cm: float
+    direction: int
+    """+1 counter-clockwise travel, -1 clockwise."""
+
+    @classmethod
+    def of(
+        cls, centre_cm: np.ndarray, radius_cm: np.ndarray, slot_angles_rad: np.ndarray, task: TaskConfig
+    ) -> FormationObserver:
+        """The observer of B formations: centres (B, 2), radii (B,), slot angles (B, N)."""
+        from simhub.formation import ring_neighbours
+
+        slots = np.asarray(slot_angles_rad, dtype=float)
+        radius = np.asarray(radius_cm, dtype=float)
+        expected = chord_length(radius[:, None, None], slots[:, :, None] - slots[:, None, :])
+        ring = ring_neighbours(slots, task.direction_sign) if task.neighbours == "ring" else None
+        return cls(
+            np.asarray(centre_cm, dtype=float), radius, expected, ring, task.perceptual_radius_cm, task.direction_sign
+        )
+
+    @classmethod
+    def of_formation(cls, formation: Formation, task: TaskConfig) -> FormationObserver:
+        """The observer of one formation (B = 1)."""
+        return cls.of(
+            np.asarray([formation.centre_cm]),
+            np.asarray([formation.radius_cm]),
+            np.asarray([formation.slot_angles_rad]),
+            task,
+        )
+
+    def observe(self, xy_cm: np.ndarray, heading_rad: np.ndarray) -> Observation:
+        """Each fish's observation from poses (B, N, 2) cm and (B, N) rad."""
+        return observe(
+            xy_cm,
+            heading_rad,
+            self.centre_cm,
+            self.radius_cm,
+            self.expected_cm,
+            self.perceptual_radius_cm,
+            self.direction,
+            self.ring,
+        )
 
 
 def reward(obs: np.ndarray) -> np.ndarray:

@@ -5,4 +5,4 @@ from hypothesis import HealthCheck, settings
 settings.register_profile("ci", max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 settings.load_profile("ci")
 
-from procs import swarm  # noqa: E402, F401 - the shared router fixture (tests/procs.py)
+from procs import procs, swarm  # noqa: E402, F401 - the shared fixtures (tests/procs.py)

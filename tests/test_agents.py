@@ -10,18 +10,24 @@ import pytest
 torch = pytest.importorskip("torch", reason="the learning tests need torch (the dev extra installs it)")
 
 from agents import load_policy  # noqa: E402
-from agents.algorithms import ALGORITHMS  # noqa: E402
 from agents.features import N_FEATURES, features  # noqa: E402
+from agents.learn.algorithms import ALGORITHMS  # noqa: E402
+from agents.learn.train import TrainSettings, train  # noqa: E402
 from agents.policy_file import load_policy_file, save_policy  # noqa: E402
-from agents.train import TrainSettings, train  # noqa: E402
 from simhub import Pool, ShoalError, run_episodes  # noqa: E402
 
 QUICK = {"warmup": 1000, "buffer_size": 20_000}
 
 
 class RandomPolicy:
+    name = "random"
+    takes_fish_ids = False
+
     def __init__(self, seed):
         self.rng = np.random.default_rng(seed)
+
+    def reset(self):
+        pass
 
     def act(self, obs):
         return self.rng.integers(0, 15, obs.shape[:-1])
@@ -55,7 +61,7 @@ def test_a_short_training_beats_a_random_policy(trained, name):
 
 @pytest.mark.parametrize("name", list(ALGORITHMS))
 def test_numpy_export_matches_torch_within_1e_5(trained, name, tmp_path):
-    from agents.algorithms import algorithm_class
+    from agents.learn.algorithms import algorithm_class
 
     _, settings, out = trained[name]
     cls = algorithm_class(name)

@@ -34,6 +34,12 @@ def test_it_also_holds_other_formations_directions_and_dynamics(n_fish, options)
 
 def test_without_control_the_formation_is_not_held():
     class Straight:
+        name = "straight"
+        takes_fish_ids = False
+
+        def reset(self):
+            pass
+
         def act(self, obs):
             return np.full(obs.shape[:-1], 7)
 

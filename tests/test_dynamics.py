@@ -12,13 +12,14 @@ import pytest
 from mcap.writer import Writer
 
 from agents.explore import ExploringController
-from replay.dynamics import FitSettings, fit, motion_samples
+from replay.fit_fs import FitSettings, fit, motion_samples
 from simhub import ModelConfig, Pool
 from simhub.actions import ACTIONS, DELTA_ALPHA_TABLE_RAD, DELTA_P_CM, N_ACTIONS, STOP, action_index
 from simhub.dynamics import FsModel, ReferenceRobot, load_fs_model
 from simhub.errors import ShoalError
 from simhub.formation import Formation
-from simhub.protocol import FishAction, SwarmState, TrackedPoses, cpg_parameters
+from simhub.wire.cpg import cpg_parameters
+from simhub.wire.messages import FishAction, SwarmState, TrackedPoses
 
 GOLDEN = Path(__file__).parent / "golden"
 

@@ -8,10 +8,10 @@ import sys
 import threading
 import time
 
-from procs import SHOAL
+from procs import SHOAL, Lines, wait_until
 
-from simhub.protocol import FishAction, SwarmState
-from simhub.transport import client_session
+from simhub.wire.messages import FishAction, SwarmState
+from simhub.wire.session import client_session
 
 
 def _watch(session, key, cls):
@@ -93,13 +93,12 @@ def test_launch_respawn_restarts_a_killed_agent():
             return []
         return [c for c in kids if " agent " in open(f"/proc/{c}/cmdline").read().replace("\0", " ")]
 
-    deadline = time.monotonic() + 30
-    while len(agent_pids()) < 3:
-        assert time.monotonic() < deadline
-        time.sleep(0.1)
-    time.sleep(3)
+    log = Lines(launcher.stderr)
+    log.wait_line("running realtime with 3 fish", 30)  # every agent is in the pool and the hub steps
+    wait_until(lambda: len(agent_pids()) == 3, 10, "three agent processes")
     os.kill(agent_pids()[1], signal.SIGKILL)
-    out, err = launcher.communicate(timeout=60)
+    launcher.wait(60)
+    out, err = launcher.stdout.read(), log.text()
     assert launcher.returncode == 0, err[-2000:]
     summary = json.loads(out)
     assert summary["restarts"] == {"1": 1}

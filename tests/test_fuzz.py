@@ -10,17 +10,12 @@ from hypothesis import strategies as st
 from agents.classical import ClassicalController
 from agents.controller import FishController
 from replay.recorder import Recorder
-from simhub.hub import HubSettings, SwarmSim, _Inbox
-from simhub.protocol import (
-    MESSAGE_TYPES,
-    CameraFrame,
-    FishAction,
-    FishObservation,
-    Keys,
-    MessageError,
-    cpg_parameters,
-)
-from simhub.transport import RejectLog
+from simhub.hub import HubInbox
+from simhub.wire.cpg import cpg_parameters
+from simhub.wire.keys import Keys
+from simhub.wire.messages import MESSAGE_TYPES, CameraFrame, FishAction, FishObservation
+from simhub.wire.schema import MessageError
+from simhub.wire.session import RejectLog
 from tracker.node import TrackerNode
 
 KEYS = Keys()
@@ -71,9 +66,7 @@ payloads = st.one_of(
 
 
 def _inbox(lockstep: bool):
-    sim = SwarmSim(HubSettings())
-    sim.set_members([0, 1, 2])
-    inbox = _Inbox(sim, KEYS, RejectLog(logging.getLogger("test")))
+    inbox = HubInbox(KEYS, RejectLog(logging.getLogger("test")))
     inbox.members = {0, 1, 2}
     inbox.alive = {0, 1, 2}
     inbox.expected_step = 4 if lockstep else -1

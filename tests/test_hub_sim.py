@@ -7,10 +7,14 @@ from agents.classical import ClassicalController
 from agents.controller import FishController
 from simhub import Pool, run_episode
 from simhub.actions import STOP
+from simhub.core import join_pose
 from simhub.errors import ShoalError
 from simhub.formation import Formation
-from simhub.hub import HubSettings, SwarmSim, join_pose
-from simhub.protocol import SAFE_STOP, FishObservation, FormationMessage, MessageError
+from simhub.hub import HubSettings
+from simhub.swarm import SwarmSettings, SwarmSim
+from simhub.wire.cpg import SAFE_STOP
+from simhub.wire.messages import FishObservation, FormationMessage
+from simhub.wire.schema import MessageError
 
 
 def drive(sim: SwarmSim, policy, steps: int) -> None:
@@ -22,7 +26,7 @@ def drive(sim: SwarmSim, policy, steps: int) -> None:
 
 
 def test_the_hub_pool_is_the_offline_episode_bit_for_bit():
-    sim = SwarmSim(HubSettings(seed=4, radius_cm=80.0))
+    sim = SwarmSim(SwarmSettings(seed=4, radius_cm=80.0))
     sim.set_members([0, 1, 2])
     drive(sim, ClassicalController(), 120)
     offline = run_episode(ClassicalController(), 3, 120, seed=4, radius_cm=80.0)
@@ -31,7 +35,7 @@ def test_the_hub_pool_is_the_offline_episode_bit_for_bit():
 
 
 def test_membership_order_at_step_zero_does_not_change_the_start():
-    a, b = SwarmSim(HubSettings(seed=1)), SwarmSim(HubSettings(seed=1))
+    a, b = SwarmSim(SwarmSettings(seed=1)), SwarmSim(SwarmSettings(seed=1))
     a.set_members([0, 2])
     a.set_members([0, 1, 2])
     b.set_members([0, 1, 2])
@@ -39,7 +43,7 @@ def test_membership_order_at_step_zero_does_not_change_the_start():
 
 
 def test_a_joining_fish_starts_at_its_documented_spot_and_the_others_keep_their_poses():
-    sim = SwarmSim(HubSettings(seed=3, radius_cm=70.0))
+    sim = SwarmSim(SwarmSettings(seed=3, radius_cm=70.0))
     sim.set_members([0, 1])
     drive(sim, ClassicalController(), 10)
     before = sim.pool.xy_cm[0].copy()
@@ -52,20 +56,20 @@ def test_a_joining_fish_starts_at_its_documented_spot_and_the_others_keep_their_
 
 
 def test_a_leaving_fish_takes_its_slot_away_and_one_fish_waits():
-    sim = SwarmSim(HubSettings())
+    sim = SwarmSim(SwarmSettings())
     sim.set_members([0, 1, 2])
     drive(sim, ClassicalController(), 5)
     sim.set_members([0, 2])
     assert sim.members == [0, 2] and sim.resolved_formation().n_fish == 2
+    kept = sim.true_poses()[2][0]
     sim.set_members([2])
     assert sim.pool is None  # the task needs two fish
-    kept = sim._parked[2][0].copy()
     sim.set_members([2, 3])
     assert np.array_equal(sim.pool.xy_cm[0, 0], kept)
 
 
 def test_a_new_formation_is_in_force_from_the_next_observation():
-    sim = SwarmSim(HubSettings(radius_cm=80.0))
+    sim = SwarmSim(SwarmSettings(radius_cm=80.0))
     sim.set_members([0, 1, 2])
     old = sim.observations(0.0)[0].values
     spec = FormationMessage(0.0, [150.0, 100.0], 60.0, [0.0, np.pi / 2, np.pi], "custom")
@@ -77,14 +81,14 @@ def test_a_new_formation_is_in_force_from_the_next_observation():
 
 
 def test_slots_that_do_not_fit_the_fish_count_fall_back_to_equal_spacing():
-    sim = SwarmSim(HubSettings())
+    sim = SwarmSim(SwarmSettings())
     sim.set_members([0, 1, 2, 3])
     sim.set_formation(FormationMessage(0.0, [150.0, 100.0], 70.0, [0.0, 1.0, 2.0], "custom"))
     assert sim.resolved_formation().n_fish == 4 and sim.resolved_formation().radius_cm == 70.0
 
 
 def test_a_missing_action_is_the_safe_stop_and_a_stopped_fish_does_not_move():
-    sim = SwarmSim(HubSettings(seed=2))
+    sim = SwarmSim(SwarmSettings(seed=2))
     sim.set_members([0, 1, 2])
     before = sim.pool.xy_cm[0].copy()
     applied, late = sim.advance({0: 7, 1: 7})
@@ -103,9 +107,13 @@ def test_stopping_one_fish_leaves_the_others_noise_and_motion_unchanged():
 
 
 def test_settings_refuse_bad_values_in_one_line():
-    for bad in ({"mode": "fast"}, {"hz": 0}, {"min_fish": 1}, {"steps": 0}, {"seed": -1}):
+    for bad in ({"mode": "fast"}, {"hz": 0}, {"min_fish": 1}, {"steps": 0}):
         with pytest.raises(ShoalError) as info:
             HubSettings(**bad)
+        assert "\n" not in str(info.value)
+    for bad in ({"seed": -1}, {"radius_cm": 0.0}):
+        with pytest.raises(ShoalError) as info:
+            SwarmSettings(**bad)
         assert "\n" not in str(info.value)
 
 

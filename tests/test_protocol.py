@@ -8,22 +8,19 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from simhub.protocol import (
-    MAX_PAYLOAD_BYTES,
+from simhub.wire.cpg import SAFE_STOP, check_action_cpg, cpg_parameters
+from simhub.wire.keys import Keys
+from simhub.wire.messages import (
     MESSAGE_TYPES,
-    SAFE_STOP,
     FishAction,
     FishObservation,
     FormationMessage,
     HubStatus,
-    Keys,
-    MessageError,
     SwarmState,
     all_schemas,
-    check_action_cpg,
-    cpg_parameters,
     decode_any,
 )
+from simhub.wire.schema import MAX_PAYLOAD_BYTES, MessageError
 
 EXAMPLES = [
     FishObservation(3, 7, 1.7e9, 1, [0.1 * i for i in range(11)], [1, 4]),
@@ -191,7 +188,7 @@ def test_a_mutated_valid_message_is_either_valid_or_refused(message, field, valu
 def test_the_protocol_doc_describes_every_field_and_every_rejection_reason():
     from pathlib import Path
 
-    from simhub.protocol import REJECT_REASONS
+    from simhub.wire.schema import REJECT_REASONS
 
     doc = (Path(__file__).parents[1] / "docs" / "protocol.md").read_text()
     for name, cls in MESSAGE_TYPES.items():

@@ -19,8 +19,9 @@ from replay.info import info
 from replay.recording import read_recording
 from replay.verify import verify
 from simhub.errors import ShoalError
-from simhub.protocol import MESSAGE_TYPES, SwarmState, compile_schema, decode_any
-from simhub.transport import client_session
+from simhub.wire.messages import MESSAGE_TYPES, SwarmState, decode_any
+from simhub.wire.schema import compile_schema
+from simhub.wire.session import client_session
 
 GOLDEN = Path(__file__).parent / "golden"
 CLASSICAL = GOLDEN / "lockstep_3fish_classical.mcap"
@@ -36,16 +37,16 @@ def test_a_golden_recording_verifies_bit_for_bit(path):
 
 
 def test_a_deliberate_change_to_the_observation_code_makes_verify_fail(monkeypatch):
-    import simhub.core
+    import simhub.observation
 
-    original = simhub.core.observe
+    original = simhub.observation.observe
 
     def nudged(*args, **kwargs):
         obs = original(*args, **kwargs)
         obs.values[..., 2] += 1e-9  # d_i off by 10 nm
         return obs
 
-    monkeypatch.setattr(simhub.core, "observe", nudged)
+    monkeypatch.setattr(simhub.observation, "observe", nudged)
     verdict = verify(CLASSICAL)
     assert not verdict.ok
     d = verdict.first_divergence
@@ -203,11 +204,17 @@ def test_a_lockstep_run_with_a_join_and_a_formation_change_verifies(swarm, tmp_p
     for i in (0, 1):
         start("agent", "--id", str(i), "--policy", "classical", "--connect", endpoint)
     with client_session(endpoint, "test") as session:
-        seen = threading.Event()
-        session.declare_subscriber("shoal/swarm/state", lambda s: seen.set())
+        seen, joined = threading.Event(), threading.Event()
+
+        def on_state(sample) -> None:
+            seen.set()
+            if 2 in SwarmState.decode(sample.payload.to_bytes()).fish:
+                joined.set()
+
+        session.declare_subscriber("shoal/swarm/state", on_state)
         assert seen.wait(20)
         start("agent", "--id", "2", "--policy", "classical", "--connect", endpoint)
-        time.sleep(0.3)
+        assert joined.wait(20)  # fish 2 swims before the formation changes
         form = subprocess.run([*SHOAL, "formation", "--radius", "65", "--connect", endpoint],
                               capture_output=True, text=True, timeout=30)  # fmt: skip
         assert form.returncode == 0, form.stderr
@@ -229,12 +236,16 @@ def test_a_killed_recorder_loses_at_most_about_a_second(swarm, tmp_path):
     for i in (0, 1):
         start("agent", "--id", str(i), "--policy", "classical", "--connect", endpoint)
     with client_session(endpoint, "test") as session:
-        states = []
-        session.declare_subscriber("shoal/swarm/state", lambda s: states.append(time.time()))
-        deadline = time.monotonic() + 30
-        while not states or states[-1] - states[0] < 3.0:
-            assert time.monotonic() < deadline
-            time.sleep(0.05)
+        states, cond = [], threading.Condition()
+
+        def on_state(_sample) -> None:
+            with cond:
+                states.append(time.time())
+                cond.notify_all()
+
+        session.declare_subscriber("shoal/swarm/state", on_state)
+        with cond:
+            assert cond.wait_for(lambda: states and states[-1] - states[0] >= 3.0, timeout=30)
         killed_at = time.time()
         os.kill(recorder.popen.pid, signal.SIGKILL)
         recorder.popen.wait(10)

@@ -5,79 +5,23 @@ event with a timeout.
 """
 
 import json
-import os
 import signal
 import subprocess
-import sys
 import threading
 import time
 
 import pytest
+from procs import SHOAL, Lines, ShoalProc, wait_until
 
 from shoal.launch import free_endpoint
 from simhub import run_episode
-from simhub.hub import join_pose
-from simhub.protocol import FishAction, FishObservation, HubStatus, Keys, SwarmState, cpg_parameters
-from simhub.transport import client_session
+from simhub.core import join_pose
+from simhub.wire.cpg import cpg_parameters
+from simhub.wire.keys import Keys
+from simhub.wire.messages import FishAction, FishObservation, HubStatus, SwarmState
+from simhub.wire.session import client_session
 
-SHOAL = [sys.executable, "-m", "shoal"]
 KEYS = Keys()
-
-
-class Proc:
-    """A shoal subprocess whose output lines are kept and watched."""
-
-    def __init__(self, *args: str) -> None:
-        self.popen = subprocess.Popen(
-            [*SHOAL, *args],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            env={**os.environ, "PYTHONUNBUFFERED": "1"},
-        )
-        self.lines: list[str] = []
-        self.changed = threading.Condition()
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self) -> None:
-        for line in self.popen.stdout:
-            with self.changed:
-                self.lines.append(line.rstrip("\n"))
-                self.changed.notify_all()
-
-    def wait_line(self, text: str, timeout: float = 15.0) -> str:
-        deadline = time.monotonic() + timeout
-        with self.changed:
-            while True:
-                for line in self.lines:
-                    if text in line:
-                        return line
-                remaining = deadline - time.monotonic()
-                assert remaining > 0, f"no line with {text!r} within {timeout} s; got: {self.lines[-10:]}"
-                self.changed.wait(remaining)
-
-    def stop(self) -> int:
-        if self.popen.poll() is None:
-            self.popen.send_signal(signal.SIGTERM)
-        try:
-            return self.popen.wait(10)
-        except subprocess.TimeoutExpired:
-            self.popen.kill()
-            return self.popen.wait()
-
-
-@pytest.fixture
-def procs():
-    started: list[Proc] = []
-
-    def start(*args: str) -> Proc:
-        p = Proc(*args)
-        started.append(p)
-        return p
-
-    yield start
-    for p in reversed(started):
-        p.stop()
 
 
 @pytest.fixture
@@ -117,7 +61,7 @@ def hub_args(endpoint: str, *extra: str) -> list[str]:
     return ["hub", "--connect", endpoint, "--min-fish", "3", "--start-timeout", "30", *extra]
 
 
-def agent(procs, endpoint: str, fish: int, *extra: str) -> Proc:
+def agent(procs, endpoint: str, fish: int, *extra: str) -> ShoalProc:
     return procs("agent", "--id", str(fish), "--policy", "classical", "--connect", endpoint, *extra)
 
 
@@ -288,14 +232,12 @@ def test_launch_stops_every_process_on_a_signal(sig):
         [*SHOAL, "launch", "--fish", "2", "--policy", "classical", "--duration", "120", "--json"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
-    deadline = time.monotonic() + 30
-    while len(_children(launcher.pid)) < 4:  # router, hub, two agents
-        assert time.monotonic() < deadline and launcher.poll() is None, "the launcher did not start its children"
-        time.sleep(0.05)
+    Lines(launcher.stderr).wait_line("running lockstep", 30)  # the swarm is stepping
     children = _children(launcher.pid)
-    time.sleep(1.0)  # let it run a little
+    assert len(children) == 4  # router, hub, two agents
     launcher.send_signal(sig)
-    stdout, _ = launcher.communicate(timeout=30)
+    launcher.wait(30)
+    stdout = launcher.stdout.read()
     assert launcher.returncode == 130
     assert json.loads(stdout)["interrupted"] is True
     assert not any(_alive(c) for c in children)
@@ -306,14 +248,8 @@ def test_children_die_with_a_killed_launcher():
         [*SHOAL, "launch", "--fish", "2", "--policy", "classical", "--duration", "120"],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )  # fmt: skip
-    deadline = time.monotonic() + 30
-    while len(_children(launcher.pid)) < 4:
-        assert time.monotonic() < deadline, "the launcher did not start its children"
-        time.sleep(0.05)
+    wait_until(lambda: len(_children(launcher.pid)) >= 4, 30, "the launcher to start its children")
     children = _children(launcher.pid)
     launcher.kill()
     launcher.wait()
-    deadline = time.monotonic() + 15
-    while any(_alive(c) for c in children):
-        assert time.monotonic() < deadline, "children outlived a killed launcher"
-        time.sleep(0.05)
+    wait_until(lambda: not any(_alive(c) for c in children), 15, "the children to die with their launcher")

@@ -10,9 +10,10 @@ from procs import SHOAL, ShoalProc
 
 from shoal.launch import free_endpoint
 from simhub.errors import ShoalError
-from simhub.protocol import FishAction, FishObservation, HubStatus, SwarmState, cpg_parameters
-from simhub.security import make_keys
-from simhub.transport import client_session
+from simhub.wire.cpg import cpg_parameters
+from simhub.wire.messages import FishAction, FishObservation, HubStatus, SwarmState
+from simhub.wire.security import make_keys
+from simhub.wire.session import client_session
 
 
 @pytest.fixture
@@ -67,7 +68,9 @@ def test_only_fish_i_may_steer_fish_i_and_strangers_get_nothing(secure_swarm):
             for _ in range(50):
                 rogue.put("shoal/fish/3/action", forged.encode())
                 attempts["tried"] += 1
-            time.sleep(1.5)
+            with cond:  # 40 more steps (1.6 s at 25 Hz) for anything forged to show, and a new hub status
+                n = len(states)
+                assert cond.wait_for(lambda: len(states) >= n + 40, timeout=30)
             assert seen_obs3 == [] and all(a.step != 999_999 for a in actions3)
             attempts["blocked"] += 50
             assert all(7 not in s.fish for s in statuses[-2:]) and 7 not in states[-1].fish
@@ -85,12 +88,9 @@ def test_only_fish_i_may_steer_fish_i_and_strangers_get_nothing(secure_swarm):
 def test_a_fish_credential_reads_its_own_observations(secure_swarm):
     endpoint, files = secure_swarm
     with client_session(endpoint, "fish 0 again", files["fish-0"]) as own:
-        got = []
-        own.declare_subscriber("shoal/fish/0/obs", lambda s: got.append(FishObservation.decode(s.payload.to_bytes())))
-        deadline = time.monotonic() + 15
-        while not got:
-            assert time.monotonic() < deadline
-            time.sleep(0.05)
+        got, cond = _collect(own, "shoal/fish/0/obs", FishObservation)
+        with cond:
+            assert cond.wait_for(lambda: got, timeout=15)
         assert got[0].fish == 0
 
 

@@ -9,32 +9,21 @@ import pytest
 
 from agents.classical import ClassicalController
 from simhub import ModelConfig, Pool
-from simhub.camera import CameraConfig, TrackingScore, camera_frame
+from simhub.camera import CameraConfig, camera_frame
 from simhub.formation import Formation
-from simhub.protocol import CameraFrame, StartPoses
-from tracker.node import TrackerNode, read_detections, tracked_poses
-from tracker.tracker import Tracker, TrackerConfig
+from simhub.wire.messages import CameraFrame, StartPoses
+from tracker.config import TrackerConfig
+from tracker.files import read_detections
+from tracker.node import TrackerNode
+from tracker.score import rehearse
+from tracker.tracker import Tracker
 
 SHOAL = [sys.executable, "-m", "shoal"]
 
 
 def closed_loop(n: int, steps: int, camera: CameraConfig, seed: int = 0):
     """The classical controller swims the pool; the camera sees it; the tracker follows from the start poses."""
-    pool = Pool(n, formation=Formation.make(n, 80.0), seed=seed)
-    obs = pool.reset()
-    ids = np.arange(n)
-    tracker, score, policy, model = Tracker(), TrackingScore(), ClassicalController(), ModelConfig()
-    for i in ids:
-        tracker.start(i, pool.xy_cm[0, i], pool.heading_rad[0, i])
-    for k in range(steps):
-        detections, truth = camera_frame(seed, 0, k, ids, pool.xy_cm[0], pool.heading_rad[0], camera, model)
-        tracker.step(detections)
-        true_xy = {i: pool.xy_cm[0, i] for i in ids}
-        score.add_raw(detections, truth, true_xy)
-        poses = tracked_poses(tracker.poses(), k, 0.0).to_dict()
-        score.add_poses(poses, true_xy, {i: float(pool.heading_rad[0, i]) for i in ids})
-        obs = pool.step(policy.act(obs)).obs
-    return score.summary(), tracker
+    return rehearse(ClassicalController(), n, steps, camera, seed)
 
 
 def test_filtered_positions_beat_the_raw_detections_and_identities_hold():
@@ -75,9 +64,9 @@ def test_a_burst_of_clutter_does_not_steal_a_track():
             ]  # fmt: skip
             rng.shuffle(frame)
         tracker.step(frame)
-    xy, heading, speed, _, status = tracker.poses()[0]
-    assert status == "tracking" and abs(xy[0] - 159.0) < 5 and abs(xy[1] - 100.0) < 5
-    assert abs(speed - 25.0) < 10  # 1 cm a frame
+    pose = tracker.poses()[0]
+    assert pose.status == "tracking" and abs(pose.xy_cm[0] - 159.0) < 5 and abs(pose.xy_cm[1] - 100.0) < 5
+    assert abs(pose.speed_cm_s - 25.0) < 10  # 1 cm a frame
 
 
 def test_a_vanished_fish_is_reported_lost_and_re_acquired():
@@ -102,8 +91,8 @@ def test_the_tracker_observes_with_the_simulators_own_observation_code():
              for (x, y), h in zip(pool.xy_cm[0].tolist(), pool.heading_rad[0].tolist(), strict=True)]  # fmt: skip
     _, observations = node.on_frame(CameraFrame(0, 0.0, exact))
     poses = node.tracker.poses()
-    xy = np.array([poses[f][0] for f in (0, 1, 2)])[None]
-    heading = np.array([poses[f][1] for f in (0, 1, 2)])[None]
+    xy = np.array([p.xy_cm for p in poses])[None]
+    heading = np.array([p.heading_rad for p in poses])[None]
     values, _ = pool.observe_poses(xy, heading)
     assert [o.values for o in observations] == values[0].tolist()
 

@@ -22,7 +22,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from simhub.transport import client_session  # noqa: E402
+from simhub.wire.session import client_session  # noqa: E402
 
 DOWNSTREAM = ("shoal/fish/*/obs", "shoal/swarm/**", "shoal/hub/**")
 UPSTREAM = ("shoal/fish/*/action",)

@@ -1,4 +1,6 @@
-"""tracker: turns overhead-camera detections into each fish's observations (filterpy; not built yet).
+"""tracker: overhead-camera detections to each fish's observations, so the same agents run in the real pool.
 
-It will compute observations with `simhub.observation.observe`, the one observation code.
+`tracker.tracker` filters (filterpy EKF per fish, association, coasting); `tracker.node` is the
+process (observations by the model's own `simhub.observation.FormationObserver`); `tracker.files`
+reads detections and start poses from files; `tracker.score` scores it against a simulated pool's truth.
 """

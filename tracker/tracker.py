@@ -23,40 +23,43 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 from scipy.optimize import linear_sum_assignment
 
+from simhub.config import ModelConfig
 from simhub.errors import ShoalError
 from simhub.geometry import wrap_angle
+from simhub.wire.messages import TrackedPoses
+from tracker.config import TrackerConfig
 
 GATE_2 = 13.82
 """chi-square 99.9% point, 2 degrees of freedom (position only)."""
 GATE_3 = 16.27
 """chi-square 99.9% point, 3 degrees of freedom (position and heading)."""
+OUTSIDE_POOL_CM = 20.0
+"""Detections further than this outside the pool are dropped (counted as 'outside-pool')."""
 
 
 @dataclass(frozen=True)
-class TrackerConfig:
-    """Noise levels and limits of the tracker; each is a `shoal tracker` option."""
+class TrackedPose:
+    """One fish's filtered pose in one frame."""
 
-    dt_s: float = 0.04
-    position_noise_cm: float = 2.85
-    """Per-axis standard deviation of a detected position (e_O: magnitude N(4, 0.5) in a uniform direction)."""
-    heading_noise_rad: float = 0.1
-    """Standard deviation of a detected heading."""
-    speed_change_cm_s: float = 5.0
-    """Standard deviation of the change of speed in one frame (the policy switches speed levels)."""
-    turn_change_rad_s: float = 0.5
-    """Standard deviation of the change of turn rate in one frame (the policy switches turns)."""
-    drift_cm: float = 0.4
-    """Per-axis standard deviation of unmodelled position change per frame (e_M)."""
-    heading_drift_rad: float = 0.01
-    """Unmodelled heading change per frame."""
-    max_speed_cm_s: float = 60.0
-    """Speeds are held in [0, this]: Table I's fastest action moves 1.67 cm a step (42 cm/s)."""
-    max_turn_rad_s: float = 2.0
-    """Turn rates are held in [-this, this]: Table I's sharpest turn is 0.048 rad a step (1.2 rad/s)."""
-    coast_limit: int = 25
-    """Frames without a detection after which a fish is reported lost (25 = 1 s)."""
-    max_position_var_cm2: float = 1e4
-    """Cap on a coasting track's position variance (a lost fish is somewhere in the pool)."""
+    fish: int
+    xy_cm: np.ndarray
+    """(2,) filtered position."""
+    heading_rad: float
+    speed_cm_s: float
+    covariance_xy_cm2: np.ndarray
+    """(2, 2) position covariance."""
+    status: str
+    """'tracking' (detected this frame), 'coasting' (predicted) or 'lost' (beyond the coast limit)."""
+
+
+def tracked_poses_message(poses: list[TrackedPose], frame: int, stamp: float) -> TrackedPoses:
+    """The TrackedPoses message of a frame's poses."""
+    return TrackedPoses(
+        frame, stamp, [p.fish for p in poses], [p.xy_cm.tolist() for p in poses], [p.heading_rad for p in poses],
+        [p.speed_cm_s for p in poses],
+        [[p.covariance_xy_cm2[0, 0], p.covariance_xy_cm2[0, 1], p.covariance_xy_cm2[1, 1]] for p in poses],
+        [p.status for p in poses],
+    )  # fmt: skip
 
 
 class FishFilter(ExtendedKalmanFilter):
@@ -165,10 +168,12 @@ class Track:
 class Tracker:
     """Tracks a set of fish from unlabelled detections, one frame at a time."""
 
-    def __init__(self, config: TrackerConfig | None = None, pool_cm: tuple[float, float] = (300.0, 200.0)) -> None:
+    def __init__(self, config: TrackerConfig | None = None, pool_cm: tuple[float, float] | None = None) -> None:
         self.config = config or TrackerConfig()
         self.tracks: dict[int, Track] = {}
-        self.pool_cm = pool_cm
+        model = ModelConfig()
+        self.pool_cm = pool_cm or (model.pool_width_cm, model.pool_height_cm)
+        """The pool's extent; detections well outside it are dropped."""
         self.dropped: dict[str, int] = {}
 
     def start(self, fish: int, xy_cm, heading_rad: float) -> None:
@@ -182,7 +187,7 @@ class Tracker:
         self.tracks.pop(int(fish), None)
 
     def _usable(self, d: dict) -> bool:
-        margin = 20.0
+        margin = OUTSIDE_POOL_CM
         w, h = self.pool_cm
         ok = -margin <= d["x_cm"] <= w + margin and -margin <= d["y_cm"] <= h + margin
         if not ok:
@@ -217,9 +222,16 @@ class Tracker:
                 t.missed += 1  # coasting on the prediction
         return {f: t.status for f, t in self.tracks.items()}
 
-    def poses(self) -> dict[int, tuple[np.ndarray, float, float, np.ndarray, str]]:
-        """fish -> (xy cm, heading rad, speed cm/s, 2x2 position covariance, status)."""
-        return {
-            f: (t.filter.x[:2].copy(), float(t.filter.x[2]), float(t.filter.x[3]), t.filter.P[:2, :2].copy(), t.status)
+    def poses(self) -> list[TrackedPose]:
+        """Every tracked fish's filtered pose, in fish id order."""
+        return [
+            TrackedPose(
+                f,
+                t.filter.x[:2].copy(),
+                float(t.filter.x[2]),
+                float(t.filter.x[3]),
+                t.filter.P[:2, :2].copy(),
+                t.status,
+            )
             for f, t in sorted(self.tracks.items())
-        }
+        ]

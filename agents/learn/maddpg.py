@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import torch
 
-from agents.ddpg import DDPG, DDPGConfig
+from agents.learn.ddpg import DDPG, DDPGConfig
 from simhub.actions import N_ACTIONS
 
 

@@ -22,58 +22,18 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from agents.algorithms import algorithm_class
-from agents.common import Algorithm, NStepWindow, ReplayBuffer
 from agents.features import N_FEATURES, features
+from agents.learn.algorithms import algorithm_class
+from agents.learn.common import Algorithm, NStepWindow, ReplayBuffer
+from agents.learn.settings import TrainSettings
 from agents.obs_filter import ObservationFilter
 from agents.policy_file import save_policy
 from simhub.config import ModelConfig, TaskConfig
 from simhub.core import Pool
 from simhub.errors import ShoalError
-from simhub.formation import validate_n_fish
 
 CHECKPOINT_FORMAT = "shoal-checkpoint"
 CHECKPOINT_VERSION = 1
-
-
-@dataclass(frozen=True)
-class TrainSettings:
-    """One training run."""
-
-    algo: str = "c2vdn"
-    """Algorithm name (agents.algorithms.ALGORITHMS)."""
-    n_fish: int = 3
-    """Agents trained together (the paper: 3)."""
-    episodes: int = 1500
-    """Training episodes of 300 steps (the paper: 1500)."""
-    seed: int = 0
-    """Seed of the pool, the networks and exploration."""
-    n_envs: int = 16
-    """Episodes rolled out at once in the batched pool."""
-    slot_sampling: str = "random_arcs"
-    """Formation drawn per episode: 'random_arcs' (so a 3-fish policy meets the spacings of 4 and 10) or 'fixed'."""
-    dynamics: str = "table"
-    """Fish model dynamics: 'table', 'cpg', 'reference' or 'learned:MODEL' (simhub.dynamics)."""
-    reward_from: str = "observed"
-    """Reward from the fish's observation ('observed', the paper) or from true poses ('true')."""
-    obs_smoothing: float = 1.0
-    """On-board filter (agents.obs_filter): 1.0 = raw observations; below 1, exponential smoothing."""
-    checkpoint_every: int = 10
-    """Rounds of n_envs episodes between checkpoints."""
-    init_from: str | None = None
-    """Start the networks and optimisers from another run's checkpoint.pt (same algo and fish), e.g. to
-    fine-tune a Table-I policy in a fitted F_s; episodes, exploration and the log start afresh."""
-
-    def __post_init__(self) -> None:
-        algorithm_class(self.algo)
-        validate_n_fish(self.n_fish)
-        for name in ("episodes", "n_envs", "checkpoint_every"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or int(value) != value or value < 1:
-                raise ShoalError(f"{name} must be an integer >= 1, got {value!r}")
-        TaskConfig(slot_sampling=self.slot_sampling, reward_from=self.reward_from)
-        ObservationFilter(self.obs_smoothing)
-        ModelConfig(dynamics=self.dynamics)
 
 
 @dataclass

@@ -13,13 +13,14 @@ import json
 import multiprocessing
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
 from agents.evaluate import evaluate
+from agents.learn.settings import ReproduceSettings
 from agents.registry import load_policy
 
 ALGORITHM_ORDER = ("c2vdn", "vdn", "maddpg", "dqn", "ddpg")
@@ -33,28 +34,9 @@ PAPER_TABLE_II = {
 """The paper's Table II: fish count -> (err_t, err_t std, err_f, err_f std), as printed (labelled cm)."""
 
 
-@dataclass(frozen=True)
-class ReproduceSettings:
-    """What `shoal reproduce` runs."""
-
-    seeds: int = 5
-    """Training seeds per algorithm (the paper: five trainings)."""
-    episodes: int = 1500
-    """Training episodes per run (the paper: 1500)."""
-    eval_episodes: int = 10
-    """Evaluation episodes per fish count."""
-    eval_steps: int = 1500
-    """Steps per evaluation episode (60 s)."""
-    eval_seed: int = 10_000
-    """Seed of the evaluation episodes, the same for every policy."""
-    radius_cm: float = 80.0
-    """Evaluation radius (the paper: 80 cm)."""
-    workers: int = 2
-    """Training processes at once."""
-
-
 def _train_and_evaluate(algo: str, seed: int, settings: ReproduceSettings, out: Path) -> dict:
-    from agents.train import TrainSettings, train
+    from agents.learn.settings import TrainSettings
+    from agents.learn.train import train
 
     run_dir = out / algo / f"seed{seed}"
     eval_path = run_dir / "eval.json"
@@ -171,7 +153,7 @@ def reproduce(settings: ReproduceSettings, out_dir: str | Path, algorithms: tupl
     }
     (out / "table2.json").write_text(json.dumps(summary, indent=1))
 
-    from agents.train import plot_curves
+    from agents.learn.train import plot_curves
 
     curves = {}
     for algo in algorithms:

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import logging
-import signal
 import threading
 from pathlib import Path
 
-from simhub.transport import DEFAULT_ENDPOINT, open_session, zenoh_config
+from simhub.wire.session import DEFAULT_ENDPOINT, open_session, zenoh_config
 
 log = logging.getLogger("shoal.router")
 
@@ -18,13 +17,10 @@ def run_router(
     multicast: bool = False,
     stop: threading.Event | None = None,
 ) -> None:
-    """Serve as the swarm's router until `stop` is set or SIGINT/SIGTERM arrives."""
+    """Serve as the swarm's router until `stop` is set (the caller decides what sets it, e.g. SIGTERM)."""
     endpoints = listen or ([] if config_file else [DEFAULT_ENDPOINT])
     conf = zenoh_config("router", listen=endpoints, config_file=config_file, multicast=multicast)
     stop = stop or threading.Event()
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda *_: stop.set())
     with open_session(conf, "shoal router") as session:
         log.info("router %s listening on %s", session.zid(), ", ".join(endpoints) or "the config's endpoints")
         print("router ready", flush=True)

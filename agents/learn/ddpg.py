@@ -15,7 +15,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F  # noqa: N812
 
-from agents.common import Algorithm, BaseConfig, Batch, EnsembleMLP, soft_update
+from agents.learn.common import Algorithm, BaseConfig, Batch, EnsembleMLP, soft_update
 from agents.policy_file import PolicyWeights
 from simhub.actions import N_ACTIONS
 

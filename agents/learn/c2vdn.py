@@ -13,9 +13,9 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from agents.common import EnsembleMLP, export_mlp, mlp
+from agents.learn.common import EnsembleMLP, export_mlp, mlp
+from agents.learn.value_based import ValueBased, ValueConfig
 from agents.policy_file import PolicyWeights
-from agents.value_based import ValueBased, ValueConfig
 from simhub.actions import N_ACTIONS
 
 

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from agents.value_based import ValueConfig
-from agents.vdn import VDN
+from agents.learn.value_based import IndependentQ, ValueConfig
 
 
 @dataclass(frozen=True)
@@ -13,8 +12,8 @@ class DQNConfig(ValueConfig):
     """DQN uses the shared value-based settings unchanged."""
 
 
-class DQN(VDN):
-    """VDN's networks without the sum: the TD error is taken per agent against r_i."""
+class DQN(IndependentQ):
+    """Per-agent Q networks without the sum: the TD error is taken per agent against r_i."""
 
     name = "dqn"
     config_class = DQNConfig

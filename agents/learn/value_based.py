@@ -2,6 +2,8 @@
 
 Each subclass says how its Q values are made (`q_values`) and whether the TD error is taken
 on the team's sum (C2VDN, VDN: Q_tot = sum_i Q_i against sum_i r_i) or per agent (DQN).
+VDN and DQN are siblings on `IndependentQ` (one Q network per agent); C2VDN's dueling streams
+share a value network.
 """
 
 from __future__ import annotations
@@ -14,7 +16,9 @@ import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import nn
 
-from agents.common import Algorithm, BaseConfig, Batch, soft_update
+from agents.learn.common import Algorithm, BaseConfig, Batch, EnsembleMLP, soft_update
+from agents.policy_file import PolicyWeights
+from simhub.actions import N_ACTIONS
 
 
 @dataclass(frozen=True)
@@ -75,3 +79,16 @@ class ValueBased(Algorithm):
 
     def modules(self) -> dict:
         return {"online": self.online, "target": self.target, "optimiser": self.optimiser}
+
+
+class IndependentQ(ValueBased):
+    """Each agent's own Q network, Q_i(o_i, a) (one stream per agent); VDN and DQN differ only in the TD error."""
+
+    def build(self) -> nn.ModuleDict:
+        return nn.ModuleDict({"q": EnsembleMLP(self.n_agents, self.n_features, self.config.hidden, N_ACTIONS)})
+
+    def q_values(self, nets: nn.ModuleDict, features: torch.Tensor) -> torch.Tensor:
+        return nets["q"](features)
+
+    def export(self) -> PolicyWeights:
+        return PolicyWeights("q", self.online["q"].export())

@@ -18,7 +18,7 @@ import secrets
 from pathlib import Path
 
 from simhub.errors import ShoalError
-from simhub.protocol import Keys
+from simhub.wire.keys import Keys
 
 ALL_MESSAGES = [
     "put", "delete", "declare_subscriber", "query", "declare_queryable", "reply", "liveliness_token",

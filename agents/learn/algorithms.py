@@ -2,16 +2,18 @@
 
 from __future__ import annotations
 
-from agents.c2vdn import C2VDN
-from agents.common import Algorithm
-from agents.ddpg import DDPG
-from agents.dqn import DQN
-from agents.maddpg import MADDPG
-from agents.vdn import VDN
+from agents.learn import ALGORITHM_NAMES
+from agents.learn.c2vdn import C2VDN
+from agents.learn.common import Algorithm
+from agents.learn.ddpg import DDPG
+from agents.learn.dqn import DQN
+from agents.learn.maddpg import MADDPG
+from agents.learn.vdn import VDN
 from simhub.errors import ShoalError
 
 ALGORITHMS: dict[str, type[Algorithm]] = {cls.name: cls for cls in (C2VDN, VDN, DQN, DDPG, MADDPG)}
-ALGORITHM_NAMES = tuple(ALGORITHMS)
+if tuple(ALGORITHMS) != ALGORITHM_NAMES:  # the torch-free list the CLI reads must name exactly these
+    raise ImportError(f"agents.learn.ALGORITHM_NAMES {ALGORITHM_NAMES} does not match the classes {tuple(ALGORITHMS)}")
 
 
 def algorithm_class(name: str) -> type[Algorithm]:

@@ -1,0 +1,34 @@
+"""The CPG parameters of an action as they travel on the wire, and the check that they match Table I's action."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from simhub.actions import CPG_AMPLITUDE_RAD, CPG_FREQUENCY_HZ, CPG_OFFSET_RAD, N_ACTIONS, STOP
+from simhub.wire.schema import MessageError
+
+if TYPE_CHECKING:
+    from simhub.wire.messages import FishAction
+
+SAFE_STOP = STOP
+"""The safe action (-1): CPG amplitude 0 on every joint, i.e. stop swimming. Not one of the 15 actions."""
+
+
+def cpg_parameters(action_index: int) -> dict:
+    """The CPG parameters of an action index as sent on the wire (SAFE_STOP: amplitude, offset, f all 0)."""
+    if action_index == SAFE_STOP:
+        return {"amplitude_rad": [0.0, 0.0, 0.0], "offset_rad": [0.0, 0.0, 0.0], "frequency_hz": 0.0}
+    return {
+        "amplitude_rad": CPG_AMPLITUDE_RAD[action_index].tolist(),
+        "offset_rad": CPG_OFFSET_RAD[action_index].tolist(),
+        "frequency_hz": float(CPG_FREQUENCY_HZ[action_index]),
+    }
+
+
+_CPG_TABLE = {a: cpg_parameters(a) for a in range(SAFE_STOP, N_ACTIONS)}
+
+
+def check_action_cpg(message: FishAction) -> None:
+    """MessageError('cpg') unless the CPG parameters are exactly those of the action index."""
+    if message.cpg != _CPG_TABLE[message.action]:
+        raise MessageError("cpg", f"CPG parameters do not match action {message.action} of Table I")
