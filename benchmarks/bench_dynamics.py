@@ -42,7 +42,7 @@ def shoal(*args: str, capture: bool = True) -> str:
 
 def true_one_step_error(recording: Path, model_path: Path) -> dict:
     """F_s against the reference robot's noise-free motion on the fit's own held-out samples."""
-    from replay.fit_fs import FitSettings, motion_samples
+    from replay.fs_samples import FitSettings, motion_samples
     from replay.recording import read_recording
     from simhub.config import ModelConfig
     from simhub.dynamics import fs_model, make_dynamics

@@ -1,4 +1,10 @@
-"""The circle-formation task as a PettingZoo ParallelEnv over one environment of the batched pool."""
+"""The circle-formation task as a PettingZoo ParallelEnv over one environment of the batched pool.
+
+As PettingZoo intends, `seed=None` means unseeded: each env draws its own seed from the OS
+until `reset(seed=...)` fixes one. It has no live rendering (`render_mode` None; `shoal sim --plot`
+draws an episode). For training at the batched core's speed, `agents.learn.vec_env.PoolVecEnv`
+is a Stable-Baselines3 VecEnv over many pools at once.
+"""
 
 from __future__ import annotations
 
@@ -19,6 +25,11 @@ _ANGLE_FIELDS = {"alpha_i", "beta_i", "alpha_ij", "alpha_ik", "phi_ij", "phi_ik"
 _NON_NEGATIVE_FIELDS = {"d_ij", "d_ik", "d_hat_ij", "d_hat_ik"}
 
 
+def fresh_seed() -> int:
+    """A seed drawn from the OS's entropy (what `seed=None` means)."""
+    return int(np.random.SeedSequence().generate_state(1, dtype=np.uint32)[0])
+
+
 def observation_box() -> spaces.Box:
     """Box(11) with angles in [-pi, pi], distances >= 0 and d_i unbounded (float32)."""
     low = np.array(
@@ -31,7 +42,7 @@ def observation_box() -> spaces.Box:
 class CircleFormationEnv(ParallelEnv):
     """N fish ('fish_0', ...) each observing 11 values and choosing one of 15 actions; truncated after the episode."""
 
-    metadata = {"name": "shoal_circle_formation_v0", "render_modes": []}
+    metadata = {"name": "shoal_circle_formation_v0", "render_modes": [], "is_parallelizable": True}
 
     def __init__(
         self,
@@ -41,10 +52,19 @@ class CircleFormationEnv(ParallelEnv):
         slots: str | list[float] = "equal",
         model: ModelConfig | None = None,
         task: TaskConfig | None = None,
+        render_mode: str | None = None,
     ) -> None:
-        """R_C ~ U(60, 90) at each reset unless `radius_cm` is given; other options as simhub.Pool."""
+        """R_C ~ U(60, 90) at each reset unless `radius_cm` is given; other options as simhub.Pool.
+
+        `seed=None`: a seed of its own from the OS, so two unseeded envs run different episodes.
+        """
+        if render_mode is not None:
+            raise ShoalError(
+                f"render_mode must be None (no live rendering; use `shoal sim --plot`), got {render_mode!r}"
+            )
+        self.render_mode = render_mode
         formation = None if radius_cm is None else Formation.make(n_fish, radius_cm, slots)
-        self._seed = 0 if seed is None else int(seed)
+        self._seed = fresh_seed() if seed is None else int(seed)
         self.pool = Pool(n_fish, n_envs=1, seed=self._seed, model=model, task=task, formation=formation, slots=slots)
         self.possible_agents = [f"fish_{i}" for i in range(n_fish)]
         self.agents: list[str] = []

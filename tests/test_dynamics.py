@@ -12,7 +12,8 @@ import pytest
 from mcap.writer import Writer
 
 from agents.explore import ExploringController
-from replay.fit_fs import FitSettings, fit, motion_samples
+from replay.fit_fs import fit
+from replay.fs_samples import FitSettings, motion_samples
 from simhub import ModelConfig, Pool
 from simhub.actions import ACTIONS, DELTA_ALPHA_TABLE_RAD, DELTA_P_CM, N_ACTIONS, STOP, action_index
 from simhub.dynamics import FsModel, ReferenceRobot, load_fs_model

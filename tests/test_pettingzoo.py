@@ -32,3 +32,14 @@ def test_reset_with_a_seed_repeats_the_episode():
     env.step({a: 3 for a in env.agents})
     again, _ = env.reset(seed=11)
     assert all(np.array_equal(first[a], again[a]) for a in first)
+
+
+def test_unseeded_envs_are_different_and_render_mode_is_declared():
+    """PettingZoo's convention, which SuperSuit and SB3 rely on: seed=None means unseeded, not seed 0."""
+    a, b = simhub.parallel_env(n_fish=3), simhub.parallel_env(n_fish=3)
+    obs_a, _ = a.reset()
+    obs_b, _ = b.reset()
+    assert not np.array_equal(obs_a["fish_0"], obs_b["fish_0"])
+    assert a.render_mode is None and a.render() is None
+    with pytest.raises(simhub.ShoalError, match="render_mode"):
+        simhub.parallel_env(n_fish=3, render_mode="human")
