@@ -49,7 +49,7 @@ def slots_arg(text: str) -> str | list[float]:
 
 
 def dynamics_arg(text: str) -> str:
-    """A --dynamics value: table, cpg, reference or learned:MODEL (an existing F_s model file)."""
+    """A --dynamics value: table, cpg, reference, reference-b or learned:MODEL (an existing F_s model file)."""
     from simhub.dynamics import parse_dynamics
 
     try:
@@ -62,8 +62,8 @@ def dynamics_arg(text: str) -> str:
 POLICY_HELP = "default (shipped C2VDN), classical, explore (for recording motion data) or a policy file"
 SLOTS_HELP = "formation: equal (default), equilateral, isosceles_right, right_30_60, or slot angles in degrees"
 DYNAMICS_HELP = (
-    "fish model: table (Table I, default), cpg (CPG transients), reference (the reference robot) "
-    "or learned:MODEL (a fitted F_s)"
+    "fish model: table (Table I, default), cpg (CPG transients), reference or reference-b (the two reference "
+    "robots, docs/dynamics.md) or learned:MODEL (a fitted F_s)"
 )
 
 

@@ -29,8 +29,8 @@ class ModelConfig:
     """The simulated fish and pool: kinematics, CPG transients, noise, walls."""
 
     dynamics: str = "table"
-    """'table': Table I at once; 'cpg': via first-order CPG transients; 'reference': the reference robot;
-    'learned:PATH': a fitted F_s (simhub.dynamics)."""
+    """'table': Table I at once; 'cpg': via first-order CPG transients; 'reference', 'reference-b': the two
+    reference robots; 'learned:PATH': a fitted F_s (simhub.dynamics)."""
     step_hz: float = STEP_HZ
     """Control steps per second."""
     left_turn_negative: bool = True

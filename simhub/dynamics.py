@@ -7,7 +7,8 @@ the same batched core as Table I: there is no second physics.
 
     table        Table I's motion applies at once (the paper's simulator).
     cpg          speed and turn rate follow Table I through first-order CPG lags (zeta_r, zeta_x).
-    reference    a stand-in for a real robot the simulator does not know (`ReferenceRobot`).
+    reference    a stand-in for a real robot the simulator does not know (`ReferenceRobot`): weak left turns.
+    reference-b  a second one, as far from Table I, whose strong side is the left: it swims every circle of the task.
     learned:PATH F_s fitted from recordings (`shoal dynamics fit`), run with numpy alone.
 
 Each mode keeps a per-fish state (B, N, S) in `Pool.motion_state`; S is `state_size`.
@@ -37,7 +38,8 @@ from simhub.actions import (
 from simhub.cpg import ZETA_R_PER_S, ZETA_X_PER_S
 from simhub.errors import ShoalError, require_positive
 
-DYNAMICS_KINDS = ("table", "cpg", "reference", "learned")
+DYNAMICS_KINDS = ("table", "cpg", "reference", "reference-b", "learned")
+DYNAMICS_HELP = "table, cpg, reference, reference-b or learned:MODEL"
 LEARNED_PREFIX = "learned:"
 FS_FORMAT = "shoal-fs"
 FS_FORMAT_VERSION = 1
@@ -47,9 +49,9 @@ CPG_INPUT_NAMES = ("R_1", "R_2", "R_3", "X_1", "X_2", "X_3", "f")
 
 
 def parse_dynamics(value: str) -> tuple[str, Path | None]:
-    """('table'|'cpg'|'reference', None) or ('learned', model path) from a --dynamics value."""
+    """(kind, None) or ('learned', model path) from a --dynamics value."""
     if not isinstance(value, str):
-        raise ShoalError(f"dynamics must be table, cpg, reference or learned:MODEL, got {value!r}")
+        raise ShoalError(f"dynamics must be {DYNAMICS_HELP}, got {value!r}")
     if value.startswith(LEARNED_PREFIX):
         path = Path(value[len(LEARNED_PREFIX) :])
         if not path.is_file():
@@ -57,8 +59,8 @@ def parse_dynamics(value: str) -> tuple[str, Path | None]:
                 f"dynamics {value!r}: no F_s model file at {str(path)!r} (make one with `shoal dynamics fit`)"
             )
         return "learned", path
-    if value not in DYNAMICS_KINDS[:3]:
-        raise ShoalError(f"dynamics must be table, cpg, reference or learned:MODEL, got {value!r}")
+    if value not in DYNAMICS_KINDS[:-1]:
+        raise ShoalError(f"dynamics must be {DYNAMICS_HELP}, got {value!r}")
     return value, None
 
 
@@ -117,6 +119,24 @@ class ReferenceRobot:
             require_positive(name, getattr(self, name))
         if not np.isfinite(self.drift_rad_per_cm) or abs(self.drift_rad_per_cm) > 0.1:
             raise ShoalError(f"drift_rad_per_cm must be finite and within +-0.1, got {self.drift_rad_per_cm!r}")
+
+    @classmethod
+    def b(cls) -> ReferenceRobot:
+        """The second reference robot: the same speed gains and drift, the turn gains mirrored (strong left)."""
+        return cls(left_turn_gain=1.4, right_turn_gain=0.6)
+
+    def tightest_circles_cm(self, left_turn_negative: bool = True) -> dict[str, list[float]]:
+        """Radius of the tightest steady circle at each speed level (low, middle, high), counter-clockwise and
+        clockwise: delta_p / |dpsi| of its sharpest turn that way (inf where no action turns that way)."""
+        delta_p, dpsi = self.steady_motion(left_turn_negative)
+        out: dict[str, list[float]] = {"ccw": [], "cw": []}
+        for s in range(len(SPEED_LEVELS)):
+            level = slice(s * len(TURNS), (s + 1) * len(TURNS))
+            for way, sign in (("ccw", 1.0), ("cw", -1.0)):
+                turning = sign * dpsi[level] > 0
+                radii = delta_p[level][turning] / (sign * dpsi[level][turning])
+                out[way].append(float(radii.min()) if len(radii) else float("inf"))
+        return out
 
     def steady_motion(self, left_turn_negative: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """(delta_p cm, dpsi rad CCW) of each of the 15 actions once its transient has died out."""
@@ -354,4 +374,6 @@ def make_dynamics(model_config) -> Dynamics:
         return LagDynamics(DELTA_P_CM, table, m.zeta_r_per_s, m.zeta_x_per_s, m.dt_s)
     if kind == "reference":
         return ReferenceDynamics(m.reference, m.left_turn_negative, m.dt_s)
+    if kind == "reference-b":
+        return ReferenceDynamics(ReferenceRobot.b(), m.left_turn_negative, m.dt_s)
     return LearnedDynamics(fs_model(path), m.dt_s)

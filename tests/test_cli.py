@@ -69,7 +69,7 @@ def test_demo_runs_the_main_job_and_says_what_it_is(tmp_path):
         (["--policy", "nope"], "policy must be one of classical, default, explore or a policy file, got 'nope'"),
         (["--radius", "nan"], "radius_cm must be a finite number > 0, got nan"),
         (["--slots", "a,b"], "expected a preset"),
-        (["--dynamics", "euler"], "dynamics must be table, cpg, reference or learned:MODEL, got 'euler'"),
+        (["--dynamics", "euler"], "dynamics must be table, cpg, reference, reference-b or learned:MODEL, got 'euler'"),
     ],
 )
 def test_bad_input_is_one_line_and_a_non_zero_exit(args, message):

@@ -171,7 +171,9 @@ def test_bad_pool_parameters_are_refused(kwargs, message):
 
 
 def test_bad_model_and_task_parameters_are_refused():
-    with pytest.raises(ShoalError, match="dynamics must be table, cpg, reference or learned:MODEL, got .euler."):
+    with pytest.raises(
+        ShoalError, match="dynamics must be table, cpg, reference, reference-b or learned:MODEL, got .euler."
+    ):
         ModelConfig(dynamics="euler")
     with pytest.raises(ShoalError, match="obs_noise_mean_cm must be a finite number >= 0, got -1"):
         ModelConfig(obs_noise_mean_cm=-1)

@@ -344,7 +344,10 @@ def test_record_fit_train_eval_on_the_reference_robot_is_one_command_sequence(tm
     ("args", "message"),
     [
         (("sim", "--dynamics", "learned:missing.npz"), "no F_s model file at 'missing.npz'"),
-        (("sim", "--dynamics", "euler"), "dynamics must be table, cpg, reference or learned:MODEL, got 'euler'"),
+        (
+            ("sim", "--dynamics", "euler"),
+            "dynamics must be table, cpg, reference, reference-b or learned:MODEL, got 'euler'",
+        ),
         (("dynamics", "fit", "nothing.mcap", "-o", "fs.npz"), "recording 'nothing.mcap' does not exist"),
         (("dynamics", "report", "nothing.npz"), "nothing.npz is not a readable F_s model file"),
         (("dynamics",), "dynamics needs a subcommand"),
@@ -354,3 +357,15 @@ def test_bad_dynamics_input_is_one_line_and_a_non_zero_exit(args, message, tmp_p
     done = shoal(*args, cwd=tmp_path, timeout=60)
     assert done.returncode == 2
     assert message in done.stderr and len(done.stderr.strip().splitlines()) == 1, done.stderr
+
+
+def test_the_second_reference_robot_swims_every_circle_of_the_task_and_the_first_barely():
+    """Robot A's weak left turns and clockwise drift leave it a 79 cm tightest counter-clockwise circle at low
+    speed (the task's circles are 60-90 cm); robot B, as far from Table I, has its strong side on the left."""
+    a, b = ReferenceRobot().tightest_circles_cm(), ReferenceRobot.b().tightest_circles_cm()
+    assert 75 < a["ccw"][0] < 80
+    assert max(b["ccw"] + b["cw"]) < 40  # every speed, both directions: well under 60 cm
+    rows_a, rows_b = ReferenceRobot().steady_motion(), ReferenceRobot.b().steady_motion()
+    np.testing.assert_array_equal(rows_a[0], rows_b[0])  # the same speeds
+    moved = held_motion(ModelConfig(dynamics="reference-b"), [action_index("low", "sharp_left")], 150)[-1]
+    assert moved[1] > 0 and moved[0] / moved[1] < 30  # the pool's own motion, not only the table, turns that tight
