@@ -2,7 +2,8 @@
 
 A file records its format, the algorithm that trained it, the observation layout and
 feature versions, the action table it was trained for, and how fish map to its per-agent
-streams (fish i uses stream i mod n_streams). Loading refuses a file made for anything else.
+streams, its stream rule: fish i uses stream i mod n_streams ('mod'), or every fish the mean of
+the streams' outputs ('mean', docs/learning.md says why). Loading refuses a file made for anything else.
 
 Networks are stacks of dense layers with ReLU between them. 'streams' holds one network per
 agent (weights (S, in, out)); 'value', if present, is one network shared by all agents.
@@ -27,6 +28,11 @@ from simhub.observation import OBS_FIELDS, OBS_LAYOUT_VERSION
 POLICY_FORMAT = "shoal-policy"
 POLICY_FORMAT_VERSION = 1
 HEADS = ("q", "dueling", "actor")
+STREAM_RULES = {
+    "mod": "fish i uses stream i mod n_streams",
+    "mean": "every fish uses the mean of the streams' outputs",
+}
+"""How fish map to the per-agent streams, by name, and the sentence a policy file records (its meta 'stream_rule')."""
 
 
 def action_table() -> list[list[float]]:
@@ -73,6 +79,13 @@ class NumpyPolicy:
         smoothing = float(meta.get("obs_smoothing", 1.0))
         self.obs_filter = ObservationFilter(smoothing) if smoothing < 1.0 else None
         """The on-board filter the policy was trained with; `act` runs it, `q_values` does not."""
+        rule = meta.get("stream_rule", STREAM_RULES["mod"])
+        by_sentence = {text: name for name, text in STREAM_RULES.items()}
+        if rule not in by_sentence and rule not in STREAM_RULES:
+            raise ShoalError(f"policy stream rule must be one of {list(STREAM_RULES.values())}, got {rule!r}")
+        self.stream_rule = by_sentence.get(rule, rule)
+        """'mod': fish i uses stream i mod n_streams; 'mean': every fish averages all streams (ids do not matter)."""
+        self._merged: list[tuple[np.ndarray, np.ndarray]] | None = None
 
     @property
     def algorithm(self) -> str:
@@ -85,6 +98,27 @@ class NumpyPolicy:
             index = np.asarray(fish_ids) % self.weights.n_streams
             self._per_fish[fish_ids] = [(w[index], b[index]) for w, b in self.weights.streams]
         return self._per_fish[fish_ids]
+
+    def _mean_stream(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The S streams side by side as one network whose output is the mean of theirs (first layer
+        concatenated, middle layers block-diagonal, last layer stacked / S): one matmul per layer for every fish."""
+        if self._merged is None:
+            layers, n, last = self.weights.streams, self.weights.n_streams, len(self.weights.streams) - 1
+            merged = []
+            for k, (w, b) in enumerate(layers):
+                if len(layers) == 1:
+                    merged.append((w.mean(axis=0), b.mean(axis=0)))
+                elif k == 0:
+                    merged.append((np.concatenate(list(w), axis=1), np.concatenate(list(b))))
+                elif k < last:
+                    block = np.zeros((n * w.shape[1], n * w.shape[2]))
+                    for s in range(n):
+                        block[s * w.shape[1] : (s + 1) * w.shape[1], s * w.shape[2] : (s + 1) * w.shape[2]] = w[s]
+                    merged.append((block, np.concatenate(list(b))))
+                else:
+                    merged.append((np.concatenate(list(w), axis=0) / n, b.mean(axis=0)))
+            self._merged = merged
+        return self._merged
 
     def q_values(self, obs: np.ndarray, fish_ids: np.ndarray | list[int] | None = None) -> np.ndarray:
         """(..., N, 15): Q values ('q', 'dueling') or logits ('actor') of each fish's stream.
@@ -101,7 +135,10 @@ class NumpyPolicy:
         if len(ids) != obs.shape[-2]:
             raise ShoalError(f"fish_ids must name each of the {obs.shape[-2]} fish, got {len(ids)}")
         x = features(obs).astype(np.float64)
-        out = _dense_stack(x, self._streams_for(ids), per_fish=True)
+        if self.stream_rule == "mean":
+            out = _dense_stack(x, self._mean_stream(), per_fish=False)
+        else:
+            out = _dense_stack(x, self._streams_for(ids), per_fish=True)
         if with_value and self.weights.head == "dueling":
             value = _dense_stack(x, self.weights.value, per_fish=False)
             out = value + out - out.mean(axis=-1, keepdims=True)
@@ -122,8 +159,12 @@ class NumpyPolicy:
             self.obs_filter.reset()
 
 
-def save_policy(path: str | Path, weights: PolicyWeights, algorithm: str, extra: dict | None = None) -> Path:
+def save_policy(
+    path: str | Path, weights: PolicyWeights, algorithm: str, extra: dict | None = None, stream_rule: str = "mod"
+) -> Path:
     """Write a policy file (.npz) and return its path."""
+    if stream_rule not in STREAM_RULES:
+        raise ShoalError(f"stream_rule must be one of {', '.join(STREAM_RULES)}, got {stream_rule!r}")
     meta = {
         "format": POLICY_FORMAT,
         "format_version": POLICY_FORMAT_VERSION,
@@ -135,7 +176,7 @@ def save_policy(path: str | Path, weights: PolicyWeights, algorithm: str, extra:
         "n_actions": N_ACTIONS,
         "action_table": action_table(),
         "n_streams": weights.n_streams,
-        "stream_rule": "fish i uses stream i mod n_streams",
+        "stream_rule": STREAM_RULES[stream_rule],
         **(extra or {}),
     }
     arrays: dict[str, np.ndarray] = {"meta": np.array(json.dumps(meta))}

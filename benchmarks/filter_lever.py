@@ -22,7 +22,8 @@ def run(algo: str, seed: int, smoothing: float, out: Path) -> dict:
     """Train one algorithm with the filter and evaluate it as reproduce does."""
     from agents import load_policy
     from agents.evaluate import evaluate
-    from agents.learn.train import TrainSettings, train
+    from agents.learn.settings import TrainSettings
+    from agents.learn.train import train
 
     s = ReproduceSettings()
     result = train(TrainSettings(algo=algo, seed=seed, obs_smoothing=smoothing), out / algo, progress=False)

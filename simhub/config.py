@@ -110,6 +110,8 @@ class TaskConfig:
     """'nearest': the two closest fish, as in the paper; 'ring': the slot neighbours ahead and behind."""
     reward_from: str = "observed"
     """Reward computed from the observation ('observed', as the paper) or from true poses."""
+    tracking_weight: float = 1.0
+    """w in r_i = -w |d_i| - sum_j |d_ij - d_hat_ij| (the paper: 1; simhub.observation.reward says why to raise it)."""
     episode_steps: int = 300
     """Steps per training episode."""
     radius_range_cm: tuple[float, float] = (60.0, 90.0)
@@ -126,6 +128,20 @@ class TaskConfig:
     """'fixed': the pool's slots every episode; 'random_arcs': each episode draws random arcs between slots."""
     min_arc_rad: float = np.pi / 6
     """Smallest arc between neighbouring slots under 'random_arcs' (30 deg: a decagon's 36 deg is inside)."""
+    pair_arcs_fraction: float = 0.0
+    """Under 'random_arcs': the fraction of episodes whose arcs are N - 1 equal arcs a ~ U(pair_arc_range_rad)
+    and one closing arc (a fish with two close neighbours, as in a crowded ring)."""
+    pair_arc_range_rad: tuple[float, float] = (np.pi / 18, np.pi / 3)
+    """Range of a in those episodes (10..60 deg: 30 fish on R_C = 90 are 12 deg apart, 10 fish 36 deg)."""
+    wide_start_fraction: float = 0.0
+    """Fraction of fish (per fish and episode) that start far off the circle with any heading:
+    d_i ~ U(wide_offset_range_cm), alpha_i ~ U(-pi, pi), so that training sees fish out of reach and at the walls."""
+    wide_offset_range_cm: tuple[float, float] = (-60.0, 60.0)
+    """d_i ~ U(low, high) for a fish with a wide start."""
+    bunched_start_fraction: float = 0.0
+    """Fraction of episodes whose fish all start inside one sector of width ~ U(bunched_arc_range_rad)."""
+    bunched_arc_range_rad: tuple[float, float] = (np.pi / 36, np.pi / 3)
+    """Width of that sector (5..60 deg)."""
 
     def __post_init__(self) -> None:
         require_positive("perceptual_radius_cm", self.perceptual_radius_cm)
@@ -136,14 +152,21 @@ class TaskConfig:
         require_choice("start_order", self.start_order, START_ORDERS)
         require_choice("slot_sampling", self.slot_sampling, SLOT_SAMPLING)
         require_positive("min_arc_rad", self.min_arc_rad)
+        require_positive("tracking_weight", self.tracking_weight)
+        for name in ("pair_arcs_fraction", "wide_start_fraction", "bunched_start_fraction"):
+            value = getattr(self, name)
+            if not 0.0 <= value <= 1.0:
+                raise ShoalError(f"{name} must be a fraction in [0, 1], got {value!r}")
         if int(self.episode_steps) != self.episode_steps or self.episode_steps < 1:
             raise ShoalError(f"episode_steps must be an integer >= 1, got {self.episode_steps!r}")
-        for name in ("radius_range_cm", "start_offset_range_cm", "start_heading_range_rad"):
+        ranges = ("start_offset_range_cm", "start_heading_range_rad", "wide_offset_range_cm", "bunched_arc_range_rad")
+        for name in ("radius_range_cm", "pair_arc_range_rad", *ranges):
             low, high = getattr(self, name)
             if not (np.isfinite(low) and np.isfinite(high) and low <= high):
                 raise ShoalError(f"{name} must be (low, high) with low <= high, got {(low, high)!r}")
-        if self.radius_range_cm[0] <= 0:
-            raise ShoalError(f"radius_range_cm must be > 0, got {self.radius_range_cm!r}")
+        for name in ("radius_range_cm", "pair_arc_range_rad"):
+            if getattr(self, name)[0] <= 0:
+                raise ShoalError(f"{name} must be > 0, got {getattr(self, name)!r}")
 
     @property
     def direction_sign(self) -> int:

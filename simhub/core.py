@@ -31,25 +31,35 @@ _OBS_CHANNELS = (0, 1, 2)
 _MOTION_CHANNELS = (3, 4, 5)
 _RESET_CHANNELS = (6, 7, 8, 9)
 """Start of an episode: angular position, offset d_i, heading alpha_i, slot arc."""
+_WIDE_CHANNELS = (10, 11, 12)
+"""A wide start (training): whether, d_i, alpha_i; per fish."""
+_ARC_CHANNELS = (13, 14, 15)
+"""Equal arcs (training): whether, the arc a, which fish closes; on the first fish's lane, per environment."""
+_BUNCH_CHANNELS = (16, 17, 18)
+"""A bunched start (training): whether, the sector's width, where it starts; first fish's lane, per environment."""
+
+
+def start_offsets(u_offset: np.ndarray, u_heading: np.ndarray, task: TaskConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's start offsets from uniforms: d_i (cm) and alpha_i (rad) drawn from the task's ranges."""
+    lo, hi = task.start_offset_range_cm
+    d_i = lo + (hi - lo) * u_offset
+    lo, hi = task.start_heading_range_rad
+    return d_i, lo + (hi - lo) * u_heading
 
 
 def start_pose(
     theta_rad: np.ndarray,
-    u_offset: np.ndarray,
-    u_heading: np.ndarray,
+    d_i: np.ndarray,
+    alpha_i: np.ndarray,
     centre_cm: np.ndarray,
     radius_cm: np.ndarray,
     task: TaskConfig,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The paper's start at angular position theta: d_i and alpha_i drawn from the task's ranges by uniforms.
+    """The pose at angular position theta, d_i inside the circle, alpha_i off its tangent in the travel direction.
 
-    theta, u_offset, u_heading (..., N); centre (..., 2) and radius (...) broadcast against them.
+    theta, d_i, alpha_i (..., N); centre (..., 2) and radius (...) broadcast against them.
     Returns xy (..., N, 2) cm and heading (..., N) rad.
     """
-    lo, hi = task.start_offset_range_cm
-    d_i = lo + (hi - lo) * u_offset
-    lo, hi = task.start_heading_range_rad
-    alpha_i = lo + (hi - lo) * u_heading
     rho = np.asarray(radius_cm)[..., None] - d_i
     xy = np.asarray(centre_cm)[..., None, :] + rho[..., None] * np.stack(
         [np.cos(theta_rad), np.sin(theta_rad)], axis=-1
@@ -67,7 +77,8 @@ def join_pose(
     """
     key = noise.step_keys(np.array([seed]), np.array([0]), np.array([noise.RESET_STEP], dtype=np.uint64))
     u = noise.uniforms(key, noise.lane_keys(np.array([fish_id]), _RESET_CHANNELS))[0, 0]
-    xy, heading = start_pose(TWO_PI * u[None, 0], u[None, 1], u[None, 2], np.asarray(centre_cm), radius_cm, task)
+    d_i, alpha_i = start_offsets(u[None, 1], u[None, 2], task)
+    xy, heading = start_pose(TWO_PI * u[None, 0], d_i, alpha_i, np.asarray(centre_cm), radius_cm, task)
     return xy[0], float(heading[0])
 
 
@@ -106,6 +117,9 @@ class Pool:
         self._obs_lanes = noise.lane_keys(self.fish_ids, _OBS_CHANNELS)
         self._motion_lanes = noise.lane_keys(self.fish_ids, _MOTION_CHANNELS)
         self._reset_lanes = noise.lane_keys(self.fish_ids, _RESET_CHANNELS)
+        self._wide_lanes = noise.lane_keys(self.fish_ids, _WIDE_CHANNELS)
+        self._arc_lanes = noise.lane_keys(self.fish_ids[:1], _ARC_CHANNELS)
+        self._bunch_lanes = noise.lane_keys(self.fish_ids[:1], _BUNCH_CHANNELS)
         self._radius_lane = noise.lane_keys(np.array([noise.EPISODE_LANE]), (0,))
         self.dynamics = make_dynamics(self.model)
         self._fixed_formation = formation
@@ -191,16 +205,27 @@ class Pool:
         u = noise.uniforms(key, self._reset_lanes)
         if task.slot_sampling == "random_arcs":
             self.slot_angles_rad = self._random_slots(u[..., 3])
+            if task.pair_arcs_fraction > 0:
+                self._pair_arcs(noise.uniforms(key, self._arc_lanes)[:, 0, :])
         self._refresh_formation()
         s = task.direction_sign
+        angles = TWO_PI * u[..., 0]
+        if task.bunched_start_fraction > 0:
+            angles = self._bunched(angles, noise.uniforms(key, self._bunch_lanes)[:, 0, :])
         if task.start_order == "slot":
             # Random angular positions, given to the fish in the cyclic order of their slots.
             rank = np.argsort(np.argsort(np.mod(self.slot_angles_rad * s, TWO_PI), axis=-1), axis=-1)
-            sorted_angles = np.sort(TWO_PI * u[..., 0], axis=-1)
-            theta = s * np.take_along_axis(sorted_angles, rank, axis=-1)
+            theta = s * np.take_along_axis(np.sort(angles, axis=-1), rank, axis=-1)
         else:
-            theta = TWO_PI * u[..., 0]
-        self.xy_cm, self.heading_rad = start_pose(theta, u[..., 1], u[..., 2], self.centre_cm, self.radius_cm, task)
+            theta = angles
+        d_i, alpha_i = start_offsets(u[..., 1], u[..., 2], task)
+        if task.wide_start_fraction > 0:  # some fish far off the circle, any heading: out of reach, at the walls
+            w = noise.uniforms(key, self._wide_lanes)
+            wide = w[..., 0] < task.wide_start_fraction
+            lo, hi = task.wide_offset_range_cm
+            d_i = np.where(wide, lo + (hi - lo) * w[..., 1], d_i)
+            alpha_i = np.where(wide, np.pi * (2.0 * w[..., 2] - 1.0), alpha_i)
+        self.xy_cm, self.heading_rad = start_pose(theta, d_i, alpha_i, self.centre_cm, self.radius_cm, task)
         self.motion_state = self.dynamics.initial_state((self.n_envs, self.n_fish))
         self._apply_walls()
         self._observe()
@@ -216,6 +241,26 @@ class Pool:
         exponential = -np.log1p(-u)
         arcs = self.task.min_arc_rad + spare * exponential / exponential.sum(axis=-1, keepdims=True)
         return np.concatenate([np.zeros((self.n_envs, 1)), np.cumsum(arcs[:, :-1], axis=-1)], axis=-1)
+
+    def _pair_arcs(self, u: np.ndarray) -> None:
+        """In a fraction of environments: N - 1 equal arcs a and one closing arc (a fish with two close
+        neighbours, as in a crowded ring), from three uniforms per environment (B, 3)."""
+        n = self.n_fish
+        lo, hi = self.task.pair_arc_range_rad
+        a = np.minimum(lo + (hi - lo) * u[:, 1], 0.95 * TWO_PI / n)
+        arcs = np.repeat(a[:, None], n, axis=1)
+        arcs[:, -1] = TWO_PI - (n - 1) * a
+        arcs = np.take_along_axis(arcs, (np.arange(n)[None, :] + (u[:, 2:3] * n).astype(int)) % n, axis=1)
+        slots = np.concatenate([np.zeros((self.n_envs, 1)), np.cumsum(arcs[:, :-1], axis=-1)], axis=-1)
+        chosen = u[:, 0] < self.task.pair_arcs_fraction
+        self.slot_angles_rad = np.where(chosen[:, None], slots, self.slot_angles_rad)
+
+    def _bunched(self, angles: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """In a fraction of environments every fish starts inside one sector of the circle (a crowded start),
+        from three uniforms per environment (B, 3): whether, the sector's width, where it starts."""
+        lo, hi = self.task.bunched_arc_range_rad
+        sector = angles / TWO_PI * (lo + (hi - lo) * u[:, 1:2]) + TWO_PI * u[:, 2:3]
+        return np.where((u[:, 0] < self.task.bunched_start_fraction)[:, None], np.mod(sector, TWO_PI), angles)
 
     def set_poses(self, xy_cm: np.ndarray, heading_rad: np.ndarray) -> np.ndarray:
         """Place the fish at given true poses, (B, N, 2) cm and (B, N) rad; returns observations."""
@@ -263,10 +308,8 @@ class Pool:
         self._apply_walls()
         self.step_count += 1
         self._observe()
-        if self.task.reward_from == "observed":
-            r = reward(self.obs)
-        else:
-            r = reward(self.true_observation())
+        seen = self.obs if self.task.reward_from == "observed" else self.true_observation()
+        r = reward(seen, self.task.tracking_weight)
         return StepResult(self.obs, r, self.step_count >= self.task.episode_steps)
 
     def _noise(

@@ -11,7 +11,7 @@ from simhub.config import ModelConfig, TaskConfig
 from simhub.core import Pool
 from simhub.errors import ShoalError
 from simhub.formation import Formation
-from simhub.metrics import WINDOWS, error_row, near_pairs, step_errors, window_slice
+from simhub.metrics import LOST_CM2, WINDOWS, error_row, near_pairs, step_errors, window_slice
 from simhub.observation import FormationObserver
 
 
@@ -48,6 +48,11 @@ class EpisodeResult:
     def n_fish(self) -> int:
         """Number of fish."""
         return self.poses.shape[1]
+
+    def lost_fish(self, threshold_cm2: float = LOST_CM2) -> int:
+        """How many fish left the circle: steady-window mean squared distance above the threshold."""
+        s = window_slice("steady", len(self.actions))
+        return int((self.tracking_sq_cm2[1:][s].mean(axis=0) > threshold_cm2).sum())
 
     def rows(self) -> list[dict]:
         """One error ROW per window ('full', 'steady') over steps 1..T, the states the actions led to."""

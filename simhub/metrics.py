@@ -18,6 +18,10 @@ from simhub.observation import nearest_neighbours, pairwise_distances
 
 WINDOWS = ("full", "steady")
 """'full': every step of the episode; 'steady': its second half."""
+LOST_CM2 = 25.0
+"""A fish has left the circle (is lost) when its steady-window mean squared distance to it exceeds this (5 cm RMS).
+The same threshold on an episode's err_t (the mean over its fish) is the issue's definition of a lost-fish episode;
+per fish it is stricter (one fish 20 cm out among 30 barely moves the mean)."""
 
 
 class StepErrors(NamedTuple):

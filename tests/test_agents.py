@@ -1,5 +1,6 @@
 """Learning: every registered algorithm trains, beats a random policy, exports a numpy policy that matches torch."""
 
+import csv
 import json
 import subprocess
 import sys
@@ -12,11 +13,14 @@ torch = pytest.importorskip("torch", reason="the learning tests need torch (the 
 from agents import load_policy  # noqa: E402
 from agents.features import N_FEATURES, features  # noqa: E402
 from agents.learn.algorithms import ALGORITHMS  # noqa: E402
-from agents.learn.train import TrainSettings, train  # noqa: E402
+from agents.learn.settings import TrainSettings  # noqa: E402
+from agents.learn.train import train  # noqa: E402
 from agents.policy_file import load_policy_file, save_policy  # noqa: E402
 from simhub import Pool, ShoalError, run_episodes  # noqa: E402
 
-QUICK = {"warmup": 1000, "buffer_size": 20_000}
+QUICK = {"warmup": 1000, "buffer_size": 20_000, "batch_size": 256}
+TINY = {"n_envs": 16, "time_budget_s": 0.0, "select_every": 0}
+"""Settings of a tiny run: 16 episodes a round, no time budget, no greedy evaluation."""
 
 
 class RandomPolicy:
@@ -44,7 +48,7 @@ def trained(tmp_path_factory):
     runs = {}
     for name in ALGORITHMS:
         out = tmp_path_factory.mktemp(name)
-        settings = TrainSettings(algo=name, episodes=64, seed=3, checkpoint_every=1)
+        settings = TrainSettings(algo=name, episodes=64, seed=3, checkpoint_every=1, stream_rule="mod", **TINY)
         runs[name] = (train(settings, out, progress=False, config_overrides=QUICK), settings, out)
     return runs
 
@@ -93,26 +97,26 @@ def test_fish_i_uses_stream_i_mod_3_on_more_fish(trained):
 
 
 def test_resume_continues_from_the_checkpoint(tmp_path):
-    settings = TrainSettings(algo="vdn", episodes=32, seed=1, checkpoint_every=1)
+    settings = TrainSettings(algo="vdn", episodes=32, seed=1, checkpoint_every=1, **TINY)
     train(settings, tmp_path, progress=False, config_overrides=QUICK)
     with pytest.raises(ShoalError, match="already holds a training run"):
         train(settings, tmp_path, progress=False)
-    longer = TrainSettings(algo="vdn", episodes=48, seed=1, checkpoint_every=1)
+    longer = TrainSettings(algo="vdn", episodes=48, seed=1, checkpoint_every=1, **TINY)
     result = train(longer, tmp_path, resume=True, progress=False, config_overrides=QUICK)
     assert result.episodes == 48
     episodes = [int(line.split(",")[0]) for line in (tmp_path / "train.csv").read_text().splitlines()[1:]]
     assert episodes == list(range(1, 49))
     with pytest.raises(ShoalError, match="checkpoint .* is for algo='vdn', not 'dqn'"):
-        train(TrainSettings(algo="dqn", episodes=48, seed=1), tmp_path, resume=True, progress=False)
+        train(TrainSettings(algo="dqn", episodes=48, seed=1, **TINY), tmp_path, resume=True, progress=False)
 
 
 def test_a_corrupt_checkpoint_is_refused_and_left_as_it_was(tmp_path):
     (tmp_path / "checkpoint.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(ShoalError, match="corrupt or not a shoal checkpoint"):
-        train(TrainSettings(algo="c2vdn", episodes=16), tmp_path, resume=True, progress=False)
+        train(TrainSettings(algo="c2vdn", episodes=16, **TINY), tmp_path, resume=True, progress=False)
     assert (tmp_path / "checkpoint.pt").read_bytes() == b"not a checkpoint"
     with pytest.raises(ShoalError, match="cannot resume: no checkpoint"):
-        train(TrainSettings(algo="c2vdn", episodes=16), tmp_path / "empty", resume=True, progress=False)
+        train(TrainSettings(algo="c2vdn", episodes=16, **TINY), tmp_path / "empty", resume=True, progress=False)
 
 
 def test_policy_files_of_another_layout_or_format_are_refused(trained, tmp_path):
@@ -152,3 +156,51 @@ print("ok", "torch" in sys.modules and sys.modules["torch"] is not None)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "ok False"
+
+
+def test_the_mean_stream_rule_gives_every_fish_the_mean_of_the_streams(trained, tmp_path):
+    result = trained["c2vdn"][0]
+    mod = load_policy(result.policy_path)
+    mean = load_policy_file(save_policy(tmp_path / "mean.npz", mod.weights, "c2vdn", stream_rule="mean"))
+    obs = Pool(10, seed=1).reset()[0]
+    per_stream = [mod._scores(np.repeat(obs[i : i + 1], 3, axis=0), None, with_value=False) for i in range(10)]
+    expected = np.array([s.mean(axis=0) for s in per_stream])  # row k of a 3-fish batch is stream k
+    np.testing.assert_allclose(mean._scores(obs, None, with_value=False), expected, atol=1e-10)
+    np.testing.assert_array_equal(mean.act(obs), mean.act(obs[::-1])[::-1])  # ids do not matter
+
+
+def test_a_run_with_evaluations_logs_them_and_exports_the_best(tmp_path):
+    settings = TrainSettings(algo="c2vdn", episodes=64, seed=2, n_envs=16, time_budget_s=0.0, select_every=1,
+                             select_episodes=1, select_steps=100)  # fmt: skip
+    result = train(settings, tmp_path, progress=False, config_overrides=QUICK)
+    rows = [json.loads(json.dumps(r)) for r in csv.DictReader(open(tmp_path / "train.csv"))]
+    evaluated = [r for r in rows if r.get("eval_score")]
+    assert len(evaluated) == 4  # one a round once the warm-up is done, on the selection seeds
+    assert all(float(r["eval_err_t"]) > 0 and "eval_30f_err_f" in r for r in evaluated)
+    best = min(evaluated, key=lambda r: float(r["eval_score"]))
+    assert result.exported_episodes == int(best["episode"])
+    saved = json.loads((tmp_path / "settings.json").read_text())
+    assert saved["classical"]["err_t"] > 0  # the classical controller on the same seeds, the figure's reference
+    with np.load(result.policy_path) as data:
+        meta = json.loads(str(data["meta"]))
+    assert meta["episodes"] == result.exported_episodes and meta["trained_episodes"] == 64
+
+
+def test_a_loss_that_becomes_nan_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, monkeypatch):
+    from agents.learn.value_based import ValueBased
+
+    settings = TrainSettings(algo="vdn", episodes=48, seed=1, checkpoint_every=1, **TINY)
+    original, calls = ValueBased.update, {"n": 0}
+
+    def poisoned(self, batch):
+        calls["n"] += 1
+        losses = original(self, batch)
+        return {**losses, "td_loss": float("nan")} if calls["n"] > 50 else losses
+
+    monkeypatch.setattr(ValueBased, "update", poisoned)
+    with pytest.raises(ShoalError, match="training diverged: td_loss became nan") as info:
+        train(settings, tmp_path, progress=False, config_overrides=QUICK)
+    assert "last good checkpoint is kept" in str(info.value) and "\n" not in str(info.value)
+    state = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
+    assert 0 < state["episodes_done"] < 48  # the rounds before the NaN
+    assert all(torch.isfinite(p).all() for p in state["algo_state"]["online"].values())

@@ -33,6 +33,8 @@ def test_train_then_eval_the_exported_policy(tmp_path):
         str(out),
         "--set",
         "warmup=500",
+        "--set",
+        "select_every=0",
     )
     assert done.returncode == 0, done.stderr
     assert {"train.csv", "curve.png", "checkpoint.pt", "policy.npz", "settings.json"} <= {p.name for p in out.iterdir()}
@@ -53,10 +55,11 @@ def test_a_run_can_start_from_another_runs_checkpoint_in_another_model(tmp_path)
     import numpy as np
 
     first, second = tmp_path / "first", tmp_path / "second"
-    common = ("train", "--algo", "dqn", "--episodes", "16", "--set", "warmup=500")
+    common = ("train", "--algo", "dqn", "--episodes", "16", "--set", "warmup=500", "--set", "select_every=0")
     assert shoal(*common, "--out", str(first)).returncode == 0
     # No learning step (the warm-up is never reached): the exported networks are the ones started from.
-    done = shoal("train", "--algo", "dqn", "--episodes", "16", "--set", "warmup=1000000", "--dynamics", "reference",
+    done = shoal("train", "--algo", "dqn", "--episodes", "16", "--set", "warmup=1000000", "--set", "select_every=0",
+                 "--dynamics", "reference",
                  "--init", str(first / "checkpoint.pt"), "--out", str(second))  # fmt: skip
     assert done.returncode == 0, done.stderr
     with np.load(first / "policy.npz") as a, np.load(second / "policy.npz") as b:
@@ -78,7 +81,16 @@ def test_eval_of_the_shipped_default_and_classical_prints_a_table():
     [
         (["train", "--algo", "qmix", "--out", "x"], "invalid choice: 'qmix'"),
         (["train", "--algo", "vdn", "--out", "x", "--episodes", "0"], "episodes must be an integer >= 1, got 0"),
-        (["train", "--algo", "vdn", "--out", "x", "--set", "colour=1"], "unknown vdn hyperparameter(s) ['colour']"),
+        (["train", "--algo", "vdn", "--out", "x", "--set", "colour=1"], "--set: unknown key(s) ['colour']; training "),
+        (
+            ["train", "--algo", "vdn", "--out", "x", "--set", 'gamma="high"'],
+            "--set gamma: vdn hyperparameter gamma takes a float like 0.98, got 'high'",
+        ),
+        (
+            ["train", "--algo", "c2vdn", "--out", "x", "--set", "n_envs=2.5"],
+            "--set n_envs: setting n_envs takes a int like 64, got 2.5",
+        ),
+        (["train", "--algo", "c2vdn", "--out", "x", "--set", "lr"], "--set expects KEY=JSON_VALUE, got 'lr'"),
         (["train", "--algo", "vdn", "--out", "nowhere", "--resume"], "cannot resume: no checkpoint"),
         (["eval", "--policy", "missing.npz"], "policy must be one of classical, default, explore or a policy file"),
     ],

@@ -27,12 +27,12 @@ class BaseConfig:
 
     hidden: int = 64
     """Units in each of the two hidden layers (the paper: 64)."""
-    lr: float = 3e-4
-    """Adam learning rate (the paper: 0.0003)."""
+    lr: float = 1e-3
+    """Adam learning rate (the paper: 0.0003; at batch 1024 1e-3 learns faster per minute: docs/learning.md)."""
     gamma: float = 0.98
     """Discount per 1/25 s step: a horizon of about 2 s, the time to close a 20 cm offset."""
-    batch_size: int = 256
-    """Transitions per gradient step."""
+    batch_size: int = 1024
+    """Transitions per gradient step (a step's cost is mostly fixed: 1024 samples cost 3x what 256 do)."""
     buffer_size: int = 200_000
     """Replay buffer capacity, in joint transitions."""
     warmup: int = 5_000
@@ -51,8 +51,8 @@ class BaseConfig:
     """Exploration rate at the start."""
     epsilon_end: float = 0.05
     """Exploration rate after the decay."""
-    epsilon_decay_fraction: float = 0.4
-    """Fraction of the training budget over which exploration decays linearly."""
+    epsilon_decay_fraction: float = 0.1
+    """Fraction of the episode budget (TrainSettings.episodes) over which exploration decays linearly."""
 
 
 class EnsembleLinear(nn.Module):
@@ -236,5 +236,5 @@ class Algorithm(ABC):
     def _step(self, optimiser: torch.optim.Optimizer, loss: torch.Tensor, params) -> None:
         optimiser.zero_grad(set_to_none=True)
         loss.backward()
-        nn.utils.clip_grad_norm_(params, self.config.grad_clip)
+        nn.utils.clip_grad_norm_(params, self.config.grad_clip, foreach=True)
         optimiser.step()

@@ -1,10 +1,12 @@
-"""The Table II analogue: train all five algorithms over several seeds, evaluate them and the classical controller.
+"""The Table II analogue: the five algorithms over seeds, the classical controller, the PPO reference, evaluated alike.
 
-Each (algorithm, seed) is trained in its own process (two at a time on this 2-core machine)
-into DIR/ALGO/seedS, then evaluated on 4 and 10 fish; a run that already has its policy and
-evaluation is reused, so an interrupted reproduce continues where it stopped. Errors are the
-steady window's (the second half of each episode, docs/benchmarks.md says why), reported as
-mean +- std over seeds of each seed's mean over episodes.
+Each (algorithm, seed) is trained in its own process (two at a time on this 2-core machine) into
+DIR/ALGO/seedS, at the paper's budget (1500 episodes) or the recipe's (its time budget), then
+evaluated on 4 and 10 fish on R_C = 80 on the report seeds; a run that already has its policy and
+evaluation is reused, so an interrupted reproduce continues where it stopped (a run cut inside its
+training resumes from its checkpoint). Errors are the steady window's (docs/learning.md says why),
+reported as mean +- std over seeds of each seed's mean over episodes, with the worst single episode
+and the episodes with a lost fish.
 """
 
 from __future__ import annotations
@@ -13,15 +15,16 @@ import json
 import multiprocessing
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
 from agents.evaluate import evaluate
-from agents.learn.settings import ReproduceSettings
+from agents.learn.settings import ReproduceSettings, TrainSettings
 from agents.registry import load_policy
+from simhub.config import ModelConfig
 
 ALGORITHM_ORDER = ("c2vdn", "vdn", "maddpg", "dqn", "ddpg")
 PAPER_TABLE_II = {
@@ -32,10 +35,29 @@ PAPER_TABLE_II = {
     "ddpg": {4: (4.47, 3.72, 5.52, 4.27), 10: (7.65, 5.22, 16.94, 11.29)},
 }
 """The paper's Table II: fish count -> (err_t, err_t std, err_f, err_f std), as printed (labelled cm)."""
+FISH_COUNTS = (4, 10)
+
+
+def train_settings(algo: str, seed: int, settings: ReproduceSettings) -> TrainSettings:
+    """The training run of one (algorithm, seed): the recipe, at the paper's budget or its own."""
+    base = TrainSettings(algo=algo, seed=seed)
+    if settings.episodes is not None:
+        base = replace(base, episodes=settings.episodes, time_budget_s=0.0, select_every=0)
+    elif settings.budget == "paper":
+        base = replace(base, episodes=1500, time_budget_s=0.0)
+    return replace(base, dynamics=settings.dynamics, motion_noise_direction=settings.motion_noise_direction)
+
+
+def _model(settings: ReproduceSettings) -> ModelConfig:
+    return ModelConfig(dynamics=settings.dynamics, motion_noise_direction=settings.motion_noise_direction)
+
+
+def _evaluate(policy, name: str, settings: ReproduceSettings) -> list[dict]:
+    return evaluate(policy, name, list(FISH_COUNTS), settings.radius_cm, settings.eval_episodes, settings.eval_seed,
+                    settings.eval_steps, model=_model(settings))  # fmt: skip
 
 
 def _train_and_evaluate(algo: str, seed: int, settings: ReproduceSettings, out: Path) -> dict:
-    from agents.learn.settings import TrainSettings
     from agents.learn.train import train
 
     run_dir = out / algo / f"seed{seed}"
@@ -46,70 +68,78 @@ def _train_and_evaluate(algo: str, seed: int, settings: ReproduceSettings, out: 
     if (run_dir / "policy.npz").exists():
         policy_path, wall = run_dir / "policy.npz", None
     else:
-        result = train(
-            TrainSettings(algo=algo, episodes=settings.episodes, seed=seed),
-            run_dir,
-            resume=(run_dir / "checkpoint.pt").exists(),
-            progress=False,
-        )
+        training = train_settings(algo, seed, settings)
+        result = train(training, run_dir, resume=(run_dir / "checkpoint.pt").exists(), progress=False)
         policy_path, wall = result.policy_path, result.wall_s
-    rows = evaluate(
-        load_policy(policy_path),
-        algo,
-        [4, 10],
-        settings.radius_cm,
-        settings.eval_episodes,
-        settings.eval_seed,
-        settings.eval_steps,
-    )
+    rows = _evaluate(load_policy(policy_path), algo, settings)
     record = {"algo": algo, "seed": seed, "train_wall_s": wall, "wall_s": time.perf_counter() - started, "rows": rows}
     eval_path.write_text(json.dumps(record, indent=1))
     return record
 
 
-def _aggregate(records: list[dict], window: str = "steady") -> dict:
+def _train_and_evaluate_ppo(seed: int, settings: ReproduceSettings, out: Path) -> dict:
+    from agents.learn.ppo import PPOPolicy, PPOSettings, train_ppo
+
+    run_dir = out / "ppo" / f"seed{seed}"
+    eval_path = run_dir / "eval.json"
+    if eval_path.exists():
+        return json.loads(eval_path.read_text())
+    trained = train_ppo(PPOSettings(seed=seed, motion_noise_direction=settings.motion_noise_direction), run_dir)
+    rows = _evaluate(PPOPolicy(trained["path"]), "ppo", settings)
+    record = {"algo": "ppo", "seed": seed, "train_wall_s": trained["wall_s"], "rows": rows}
+    eval_path.write_text(json.dumps(record, indent=1))
+    return record
+
+
+def aggregate(records: list[dict], window: str = "steady") -> dict:
+    """algo -> fish -> {err_t, err_t_std, ... over seeds, err_t_worst, err_f_worst, lost_episodes, runs}."""
     table: dict = {}
-    for algo in sorted({r["algo"] for r in records}):
+    for algo in dict.fromkeys(r["algo"] for r in records):
         table[algo] = {}
-        for n_fish in (4, 10):
-            per_seed = [
-                row
-                for r in records
-                if r["algo"] == algo
-                for row in r["rows"]
-                if row["fish"] == n_fish and row["window"] == window
-            ]
-            entry = {}
+        for n_fish in FISH_COUNTS:
+            rows = [row for r in records if r["algo"] == algo for row in r["rows"]
+                    if row["fish"] == n_fish and row["window"] == window]  # fmt: skip
+            entry: dict = {}
             for key in ("err_t", "err_f", "err_t_rms", "err_f_rms"):
-                values = np.array([row[key] for row in per_seed])
+                values = np.array([row[key] for row in rows])
                 entry[key], entry[f"{key}_std"] = float(values.mean()), float(values.std())
-            entry["runs"] = len(per_seed)
+            for key in ("err_t", "err_f"):
+                entry[f"{key}_worst"] = float(max(row[f"{key}_worst"] for row in rows))
+            entry["lost_episodes"] = int(sum(row["lost_episodes"] for row in rows))
+            entry["lost_fish_episodes"] = int(sum(row["lost_fish_episodes"] for row in rows))
+            entry["collisions"] = int(sum(row["collisions"] for row in rows))
+            entry["runs"] = len(rows)
             table[algo][n_fish] = entry
     return table
 
 
-def _markdown(table: dict, settings: ReproduceSettings, wall_s: float) -> str:
+def markdown(table: dict, settings: ReproduceSettings, wall_s: float, order: list[str]) -> str:
+    """Table II as markdown, rows in `order`."""
+    budget = "1500 training episodes (the paper's)" if settings.budget == "paper" else "the recipe's time budget"
+    if settings.episodes is not None:
+        budget = f"{settings.episodes} training episodes"
     lines = [
-        f"Steady window; {settings.seeds} seeds x {settings.episodes} training episodes; evaluation "
-        f"{settings.eval_episodes} episodes x {settings.eval_steps} steps on R_C = {settings.radius_cm:g} cm; "
-        "mean +- std over seeds. err = the paper's formula (cm^2), rms = its root (cm). "
-        f"Wall time {wall_s / 60:.1f} min.",
+        f"Steady window; {settings.seeds} seeds x {budget}; evaluation {settings.eval_episodes} episodes x "
+        f"{settings.eval_steps} steps per seed on R_C = {settings.radius_cm:g} cm from seed {settings.eval_seed}; "
+        f"e_M {settings.motion_noise_direction}. Mean +- std over seeds of each seed's mean, the worst episode in "
+        "brackets, lost: episodes with a fish off the circle (err_t > 25 / any fish > 25 cm^2). "
+        f"err = the paper's formula (cm^2). Wall time {wall_s / 60:.1f} min.",
         "",
-        "| policy | 4 fish err_t | 4 fish err_f | 4 rms t / f (cm) | 10 fish err_t | 10 fish err_f | 10 rms t / f (cm) "
+        "| policy | 4 fish err_t | 4 fish err_f | 4: lost | 10 fish err_t | 10 fish err_f | 10: lost "
         "| paper 4: err_t / err_f | paper 10: err_t / err_f |",
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    for algo in [a for a in (*ALGORITHM_ORDER, "classical") if a in table]:
+    for algo in [a for a in order if a in table]:
         cells = []
-        for n in (4, 10):
+        for n in FISH_COUNTS:
             e = table[algo][n]
             cells += [
-                f"{e['err_t']:.2f} +- {e['err_t_std']:.2f}",
-                f"{e['err_f']:.2f} +- {e['err_f_std']:.2f}",
-                f"{e['err_t_rms']:.2f} / {e['err_f_rms']:.2f}",
+                f"{e['err_t']:.2f} +- {e['err_t_std']:.2f} ({e['err_t_worst']:.1f})",
+                f"{e['err_f']:.2f} +- {e['err_f_std']:.2f} ({e['err_f_worst']:.1f})",
+                f"{e['lost_episodes']} / {e['lost_fish_episodes']}",
             ]
         paper = PAPER_TABLE_II.get(algo)
-        for n in (4, 10):
+        for n in FISH_COUNTS:
             cells.append(f"{paper[n][0]} +- {paper[n][1]} / {paper[n][2]} +- {paper[n][3]}" if paper else "-")
         lines.append(f"| {algo} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
@@ -120,26 +150,20 @@ def reproduce(settings: ReproduceSettings, out_dir: str | Path, algorithms: tupl
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
-    jobs = [(algo, seed) for seed in range(settings.seeds) for algo in algorithms]
-    records = []
     context = multiprocessing.get_context("spawn")
+    records = []
     with ProcessPoolExecutor(max_workers=settings.workers, mp_context=context) as pool:
-        futures = {pool.submit(_train_and_evaluate, a, s, settings, out): (a, s) for a, s in jobs}
+        futures = [pool.submit(_train_and_evaluate, a, s, settings, out) for s in range(settings.seeds)
+                   for a in algorithms]  # fmt: skip
+        futures += [pool.submit(_train_and_evaluate_ppo, s, settings, out) for s in range(settings.ppo_seeds)]
         for future in tqdm(as_completed(futures), total=len(futures), desc="reproduce", unit="run"):
             records.append(future.result())
-    classical_rows = evaluate(
-        load_policy("classical"),
-        "classical",
-        [4, 10],
-        settings.radius_cm,
-        settings.eval_episodes,
-        settings.eval_seed,
-        settings.eval_steps,
-    )
-    records.append({"algo": "classical", "seed": None, "rows": classical_rows})
+    records.append({"algo": "classical", "seed": None, "rows": _evaluate(load_policy("classical"), "classical",
+                                                                         settings)})  # fmt: skip
     wall = time.perf_counter() - started
-    table = _aggregate(records)
-    (out / "table2.md").write_text(_markdown(table, settings, wall))
+    table = aggregate(records)
+    order = [*ALGORITHM_ORDER, "ppo", "classical"]
+    (out / "table2.md").write_text(markdown(table, settings, wall, order))
     summary = {
         "settings": asdict(settings),
         "wall_s": wall,
@@ -152,8 +176,12 @@ def reproduce(settings: ReproduceSettings, out_dir: str | Path, algorithms: tupl
         "runs": records,
     }
     (out / "table2.json").write_text(json.dumps(summary, indent=1))
+    _plot_rewards(out, algorithms, settings)
+    return summary
 
-    from agents.learn.train import plot_curves
+
+def _plot_rewards(out: Path, algorithms: tuple[str, ...], settings: ReproduceSettings) -> None:
+    from agents.learn.plots import plot_curves
 
     curves = {}
     for algo in algorithms:
@@ -161,10 +189,9 @@ def reproduce(settings: ReproduceSettings, out_dir: str | Path, algorithms: tupl
         for seed in range(settings.seeds):
             csv_path = out / algo / f"seed{seed}" / "train.csv"
             if csv_path.exists():
-                data = np.genfromtxt(csv_path, delimiter=",", names=True)
+                data = np.genfromtxt(csv_path, delimiter=",", names=True, usecols=(0, 1))
                 per_seed.append(np.atleast_1d(data["reward"]))
         if per_seed:
             length = min(len(r) for r in per_seed)
             curves[algo] = np.mean([r[:length] for r in per_seed], axis=0)
     plot_curves(curves, out / "training_reward.png", f"mean episode reward over {settings.seeds} seeds, 3 fish")
-    return summary

@@ -6,31 +6,68 @@ from dataclasses import dataclass
 
 from agents.learn import ALGORITHM_NAMES
 from agents.obs_filter import ObservationFilter
+from agents.policy_file import STREAM_RULES
 from simhub.config import ModelConfig, TaskConfig
-from simhub.errors import ShoalError, require_choice
+from simhub.errors import ShoalError, require_choice, require_non_negative, require_positive
 from simhub.formation import DEFAULT_RADIUS_CM, validate_n_fish
+
+STREAM_RULE_NAMES = tuple(STREAM_RULES)
 
 
 @dataclass(frozen=True)
 class TrainSettings:
-    """One training run."""
+    """One training run. The defaults are the recipe of docs/learning.md ("The training recipe")."""
 
     algo: str = "c2vdn"
     """Algorithm name (agents.learn.ALGORITHM_NAMES)."""
     n_fish: int = 3
     """Agents trained together (the paper: 3)."""
-    episodes: int = 1500
-    """Training episodes of 300 steps (the paper: 1500)."""
+    episodes: int = 40_000
+    """At most this many training episodes (exploration decays over the first tenth of them); the time budget
+    usually ends the run first."""
+    time_budget_s: float = 840.0
+    """Stop after this much wall time, evaluations included (0: no limit, `episodes` ends the run)."""
     seed: int = 0
     """Seed of the pool, the networks and exploration."""
-    n_envs: int = 16
+    n_envs: int = 64
     """Episodes rolled out at once in the batched pool."""
+    episode_steps: int = 300
+    """Steps per training episode (the paper: 300)."""
+    action_repeat: int = 4
+    """Each training decision holds its action this many steps (its rewards summed, discounted per step), so
+    one decision moves a fish enough to tell actions apart; the deployed policy still answers every step."""
     slot_sampling: str = "random_arcs"
-    """Formation drawn per episode: 'random_arcs' (so a 3-fish policy meets the spacings of 4 and 10) or 'fixed'."""
+    """Formation drawn per episode: 'random_arcs' (so a 3-fish policy meets the spacings of 4 to 30) or 'fixed'."""
+    min_arc_deg: float = 30.0
+    """Smallest arc between slots in the random-arc episodes, degrees."""
+    pair_arcs_fraction: float = 0.5
+    """Fraction of episodes with arcs (a, a, 360 - 2a): a fish with two close neighbours (simhub.TaskConfig)."""
+    pair_arc_deg: tuple[float, float] = (10.0, 60.0)
+    """Range of a in those episodes, degrees (30 fish on R_C = 90 are 12 degrees apart)."""
+    wide_start_fraction: float = 0.3
+    """Fraction of fish starting far off the circle with any heading (out of reach of the traction circle)."""
+    wide_offset_cm: float = 60.0
+    """Those fish start with d_i ~ U(-wide_offset_cm, wide_offset_cm)."""
+    bunched_start_fraction: float = 0.3
+    """Fraction of episodes whose fish start bunched in one sector of 5 to 60 degrees (crowded starts)."""
     dynamics: str = "table"
-    """Fish model dynamics: 'table', 'cpg', 'reference' or 'learned:MODEL' (simhub.dynamics)."""
-    reward_from: str = "observed"
-    """Reward from the fish's observation ('observed', the paper) or from true poses ('true')."""
+    """Fish model dynamics: 'table', 'cpg', 'reference', 'reference-b' or 'learned:MODEL' (simhub.dynamics)."""
+    motion_noise_direction: str = "uniform"
+    """e_M's reading (simhub.ModelConfig): 'uniform' in the plane, or 'along_heading'."""
+    reward_from: str = "true"
+    """Reward from true poses ('true': the simulator knows them) or the fish's observation ('observed', the paper)."""
+    tracking_weight: float = 8.0
+    """w of the circle-distance term of the reward, r_i = -w |d_i| - sum |gap| (the paper: 1; docs/learning.md)."""
+    stream_rule: str = "mean"
+    """How fish use the per-agent streams in the exported policy: 'mean' of the streams or 'mod' (i mod 3)."""
+    select_every: int = 24
+    """Rounds of n_envs episodes between greedy evaluations on the selection seeds; the best is exported."""
+    select_seed: int = 30_000
+    """First seed of those evaluations: kept apart from every seed a result is reported on."""
+    select_episodes: int = 6
+    """Episodes per case of each evaluation (agents.learn.greedy_eval.SELECTION_CASES)."""
+    select_steps: int = 1000
+    """Steps per episode of each evaluation (its second half is the steady window)."""
     obs_smoothing: float = 1.0
     """On-board filter (agents.obs_filter): 1.0 = raw observations; below 1, exponential smoothing."""
     checkpoint_every: int = 10
@@ -41,14 +78,48 @@ class TrainSettings:
 
     def __post_init__(self) -> None:
         require_choice("algo", self.algo, ALGORITHM_NAMES)
+        require_choice("stream_rule", self.stream_rule, STREAM_RULE_NAMES)
         validate_n_fish(self.n_fish)
-        for name in ("episodes", "n_envs", "checkpoint_every"):
+        for name in ("episodes", "n_envs", "checkpoint_every", "action_repeat", "episode_steps", "select_episodes",
+                     "select_steps"):  # fmt: skip
             value = getattr(self, name)
             if isinstance(value, bool) or int(value) != value or value < 1:
                 raise ShoalError(f"{name} must be an integer >= 1, got {value!r}")
-        TaskConfig(slot_sampling=self.slot_sampling, reward_from=self.reward_from)
+        if self.episode_steps % self.action_repeat:
+            raise ShoalError(
+                f"episode_steps ({self.episode_steps}) must be a multiple of action_repeat ({self.action_repeat})"
+            )
+        for name in ("select_every", "select_seed"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or int(value) != value or value < 0:
+                raise ShoalError(f"{name} must be an integer >= 0, got {value!r}")
+        require_non_negative("time_budget_s", self.time_budget_s)
+        require_positive("wide_offset_cm", self.wide_offset_cm)
+        self.task()
         ObservationFilter(self.obs_smoothing)
-        ModelConfig(dynamics=self.dynamics)
+        self.model()
+
+    def model(self) -> ModelConfig:
+        """The fish model these settings train in."""
+        return ModelConfig(dynamics=self.dynamics, motion_noise_direction=self.motion_noise_direction)
+
+    def task(self) -> TaskConfig:
+        """The training task these settings describe."""
+        import math
+
+        lo, hi = self.pair_arc_deg
+        return TaskConfig(
+            slot_sampling=self.slot_sampling,
+            reward_from=self.reward_from,
+            tracking_weight=self.tracking_weight,
+            episode_steps=self.episode_steps,
+            min_arc_rad=math.radians(self.min_arc_deg),
+            pair_arcs_fraction=self.pair_arcs_fraction,
+            pair_arc_range_rad=(math.radians(lo), math.radians(hi)),
+            wide_start_fraction=self.wide_start_fraction,
+            wide_offset_range_cm=(-self.wide_offset_cm, self.wide_offset_cm),
+            bunched_start_fraction=self.bunched_start_fraction,
+        )
 
 
 @dataclass(frozen=True)
@@ -57,15 +128,37 @@ class ReproduceSettings:
 
     seeds: int = 5
     """Training seeds per algorithm (the paper: five trainings)."""
-    episodes: int = 1500
-    """Training episodes per run (the paper: 1500)."""
+    budget: str = "paper"
+    """'paper': 1500 training episodes, as the paper; 'recipe': the recipe's time budget (TrainSettings)."""
+    episodes: int | None = None
+    """Instead of the budget: this many training episodes and no greedy evaluations (a quick look, the tests)."""
     eval_episodes: int = 10
-    """Evaluation episodes per fish count."""
+    """Evaluation episodes per fish count and seed."""
     eval_steps: int = 1500
     """Steps per evaluation episode (60 s)."""
-    eval_seed: int = 10_000
-    """Seed of the evaluation episodes, the same for every policy."""
+    eval_seed: int = 50_000
+    """Seed of the evaluation episodes, the same for every policy: report seeds, never used to choose anything."""
     radius_cm: float = DEFAULT_RADIUS_CM
     """Evaluation radius (the paper: 80 cm)."""
     workers: int = 2
     """Training processes at once."""
+    ppo_seeds: int = 0
+    """Also train and evaluate the PPO reference (agents.learn.ppo, the sb3 extra) on this many seeds."""
+    dynamics: str = "table"
+    """Fish model of training and evaluation."""
+    motion_noise_direction: str = "uniform"
+    """e_M's reading of training and evaluation: 'uniform' or 'along_heading' (docs/model.md)."""
+
+    def __post_init__(self) -> None:
+        require_choice("budget", self.budget, BUDGETS)
+        if self.episodes is not None and (isinstance(self.episodes, bool) or int(self.episodes) != self.episodes
+                                          or self.episodes < 1):  # fmt: skip
+            raise ShoalError(f"episodes must be an integer >= 1, got {self.episodes!r}")
+        for name in ("seeds", "eval_episodes", "eval_steps", "workers"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or int(value) != value or value < 1:
+                raise ShoalError(f"{name} must be an integer >= 1, got {value!r}")
+        ModelConfig(dynamics=self.dynamics, motion_noise_direction=self.motion_noise_direction)
+
+
+BUDGETS = ("paper", "recipe")

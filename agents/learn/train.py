@@ -1,11 +1,14 @@
 """Training: vectorised rollouts over the batched pool, a replay buffer, logs, checkpoints, the exported policy.
 
 `train(settings, out_dir)` writes into out_dir:
-    train.csv       one row per episode: reward (cm, unscaled), losses, epsilon, env steps, wall time
-    curve.png       episode reward over training
-    checkpoint.pt   networks, optimisers, counters and the log; `resume=True` continues from it
-    policy.npz      the greedy policy for numpy alone (agents.load_policy reads it)
-    settings.json   what was run
+    train.csv       one row per episode: reward (cm, unscaled), losses, epsilon, env steps, wall time; and at
+                    each greedy evaluation (agents.learn.greedy_eval) its steady err_t, err_f, lost fish, score
+    curve.png       reward and the greedy evaluation against wall time, with the classical controller's
+                    errors on the same seeds (agents.learn.plots)
+    checkpoint.pt   networks, optimisers, counters, the log and the best evaluated policy; `resume=True` continues
+    policy.npz      the greedy policy with the lowest evaluation score (the last one without evaluations),
+                    for numpy alone (agents.load_policy reads it)
+    settings.json   what was run, and the classical controller's evaluation
 The replay buffer is not checkpointed: a resumed run refills it (one warm-up) before learning on.
 """
 
@@ -25,10 +28,12 @@ from tqdm import tqdm
 from agents.features import N_FEATURES, features
 from agents.learn.algorithms import algorithm_class
 from agents.learn.common import Algorithm, NStepWindow, ReplayBuffer
+from agents.learn.greedy_eval import GreedyEvaluation, evaluate_policy, evaluate_weights
+from agents.learn.plots import plot_training
 from agents.learn.settings import TrainSettings
 from agents.obs_filter import ObservationFilter
-from agents.policy_file import save_policy
-from simhub.config import ModelConfig, TaskConfig
+from agents.policy_file import PolicyWeights, save_policy
+from agents.registry import load_policy
 from simhub.core import Pool
 from simhub.errors import ShoalError
 
@@ -46,6 +51,10 @@ class TrainResult:
     wall_s: float
     final_reward: float
     """Mean episode reward over the last 10% of episodes (cm, unscaled)."""
+    exported_episodes: int = 0
+    """The episode count at which the exported policy was taken (the best greedy evaluation)."""
+    evaluations: int = 0
+    """Greedy evaluations run during training."""
 
 
 def _epsilon(config, env_steps: int, total_env_steps: int) -> float:
@@ -54,7 +63,10 @@ def _epsilon(config, env_steps: int, total_env_steps: int) -> float:
     return config.epsilon_start + fraction * (config.epsilon_end - config.epsilon_start)
 
 
-RESUME_KEYS = ("algo", "n_fish", "seed", "n_envs", "slot_sampling", "dynamics", "reward_from", "obs_smoothing")
+RESUME_KEYS = (
+    "algo", "n_fish", "seed", "n_envs", "slot_sampling", "dynamics", "reward_from", "obs_smoothing", "action_repeat",
+    "tracking_weight", "stream_rule", "episode_steps",
+)  # fmt: skip
 
 
 def _load_checkpoint(
@@ -77,8 +89,12 @@ def _load_checkpoint(
     return state
 
 
-def _save_checkpoint(path: Path, settings: TrainSettings, algo: Algorithm, episodes_done: int, log: list) -> None:
+def _save_checkpoint(
+    path: Path, settings: TrainSettings, algo: Algorithm, episodes_done: int, log: list, best=None, reference=None
+) -> None:
     state = {
+        "best": best,
+        "reference": json.dumps(reference),
         "format": CHECKPOINT_FORMAT,
         "version": CHECKPOINT_VERSION,
         "settings": asdict(settings),
@@ -103,30 +119,241 @@ def _write_csv(path: Path, log: list[dict]) -> None:
         writer.writerows(log)
 
 
-def plot_curves(curves: dict[str, np.ndarray], path: Path, title: str) -> Path:
-    """Episode reward against episode for each named curve (raw faint, 50-episode mean bold)."""
-    import matplotlib
+def _typed(key: str, value, current, what: str):
+    """`value` if it has the type of the field's current value (an int may stand for a float), else ShoalError."""
+    expected = type(current)
+    if current is None:
+        return value
+    if isinstance(current, bool) or isinstance(value, bool):
+        ok = isinstance(value, bool) and isinstance(current, bool)
+    elif isinstance(current, float):
+        ok = isinstance(value, int | float)
+        value = float(value) if ok else value
+    elif isinstance(current, tuple):
+        ok = isinstance(value, list | tuple) and len(value) == len(current)
+        value = tuple(value) if ok else value
+    else:
+        ok = isinstance(value, expected)
+    if not ok:
+        raise ShoalError(f"--set {key}: {what} {key} takes a {expected.__name__} like {current!r}, got {value!r}")
+    return value
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    for k, (label, reward) in enumerate(curves.items()):
-        colour = f"C{k}"
-        x = np.arange(1, len(reward) + 1)
-        ax.plot(x, reward, color=colour, alpha=0.15, lw=0.6)
-        window = max(1, min(50, len(reward) // 5))
-        smooth = np.convolve(reward, np.ones(window) / window, mode="valid")
-        ax.plot(x[window - 1 :], smooth, color=colour, lw=2, label=label)
-    ax.set_xlabel("episode")
-    ax.set_ylabel("episode reward (sum over 300 steps, mean over fish)")
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+def apply_overrides(settings: TrainSettings, overrides: dict) -> tuple[TrainSettings, dict]:
+    """Split `--set` overrides into training settings and algorithm hyperparameters, each checked by name and type."""
+    config = algorithm_class(settings.algo).config_class()
+    setting_names = {f.name for f in fields(settings)} - {"algo"}
+    config_names = {f.name for f in fields(config)}
+    unknown = sorted(set(overrides) - setting_names - config_names)
+    if unknown:
+        raise ShoalError(
+            f"--set: unknown key(s) {unknown}; training settings: {sorted(setting_names)}; "
+            f"{settings.algo} hyperparameters: {sorted(config_names)}"
+        )
+    changes = {k: _typed(k, v, getattr(settings, k), "setting") for k, v in overrides.items() if k in setting_names}
+    config_overrides = {
+        k: _typed(k, v, getattr(config, k), f"{settings.algo} hyperparameter")
+        for k, v in overrides.items()
+        if k in config_names and k not in setting_names
+    }
+    return replace(settings, **changes), config_overrides
+
+
+def _weights_state(weights: PolicyWeights) -> dict:
+    """An exported policy's arrays as tensors, so a checkpoint (weights_only) can hold it."""
+    pack = lambda layers: [[torch.from_numpy(w), torch.from_numpy(b)] for w, b in layers]  # noqa: E731
+    return {"head": weights.head, "streams": pack(weights.streams), "value": pack(weights.value)}
+
+
+def _weights_from_state(state: dict) -> PolicyWeights:
+    unpack = lambda layers: [(w.numpy(), b.numpy()) for w, b in layers]  # noqa: E731
+    return PolicyWeights(state["head"], unpack(state["streams"]), unpack(state["value"]))
+
+
+class Trainer:
+    """One training run: rollouts in the batched pool, updates, the greedy evaluation, checkpoints, the export."""
+
+    def __init__(
+        self,
+        settings: TrainSettings,
+        out_dir: str | Path,
+        resume: bool = False,
+        progress: bool = True,
+        config_overrides: dict | None = None,
+    ) -> None:
+        self.settings, self.out, self.progress = settings, Path(out_dir), progress
+        self.checkpoint = self.out / "checkpoint.pt"
+        cls = algorithm_class(settings.algo)
+        config = cls.config_class()
+        if config_overrides:
+            _, checked = apply_overrides(settings, config_overrides)
+            config = replace(config, **checked)
+        state = _load_checkpoint(self.checkpoint, settings) if resume else None
+        if not resume and self.checkpoint.exists():
+            raise ShoalError(f"{self.out} already holds a training run; pass --resume or choose another --out")
+        self.out.mkdir(parents=True, exist_ok=True)
+        torch.set_num_threads(1)
+        self.config = config
+        """The hyperparameters as given (gamma per 1/25 s step)."""
+        repeat = settings.action_repeat
+        self.algo = cls(settings.n_fish, N_FEATURES, replace(config, gamma=config.gamma**repeat), seed=settings.seed)
+        """The algorithm discounts per decision: gamma^action_repeat."""
+        self.log: list[dict] = []
+        self.episodes_done = 0
+        self.best: tuple[float, PolicyWeights, int] | None = None
+        self.model = settings.model()
+        self.reference: dict | None = None
+        if state is None and settings.init_from is not None:
+            # Another run's networks to start from: the same algorithm and number of agents, any model.
+            initial = _load_checkpoint(
+                Path(settings.init_from), settings, ("algo", "n_fish", "obs_smoothing"), "cannot start from --init"
+            )
+            self.algo.load_state_dict(initial["algo_state"])
+        if state is not None:
+            self._restore(state)
+        elif settings.select_every:
+            c = evaluate_policy(
+                load_policy("classical"),
+                settings.select_seed,
+                self.model,
+                settings.select_episodes,
+                settings.select_steps,
+            )
+            self.reference = {"err_t": c.err_t, "err_f": c.err_f, "score": c.score}
+        (self.out / "settings.json").write_text(
+            json.dumps({"settings": asdict(settings), "config": asdict(config), "classical": self.reference}, indent=2)
+        )
+        self.buffer = ReplayBuffer(
+            config.buffer_size, settings.n_fish, N_FEATURES, seed=settings.seed + self.episodes_done
+        )
+        self.task = settings.task()
+        self.total_env_steps = settings.episodes * self.task.episode_steps
+        self.env_steps = self.episodes_done * self.task.episode_steps
+        self.vector_steps = 0
+        self.updates = 0
+        self.window = NStepWindow(config.n_step, self.algo.config.gamma)
+
+    def _restore(self, state: dict) -> None:
+        self.algo.load_state_dict(state["algo_state"])
+        self.algo.rng.bit_generator.state = json.loads(state["rng"])
+        self.log = json.loads(state["log"])
+        self.episodes_done = int(state["episodes_done"])
+        self.reference = json.loads(state.get("reference", "null"))
+        if state.get("best") is not None:
+            best = state["best"]
+            self.best = (float(best["score"]), _weights_from_state(best["weights"]), int(best["episodes"]))
+
+    def _save(self) -> None:
+        best = None
+        if self.best is not None:
+            best = {"score": self.best[0], "episodes": self.best[2], "weights": _weights_state(self.best[1])}
+        _save_checkpoint(self.checkpoint, self.settings, self.algo, self.episodes_done, self.log, best, self.reference)
+
+    def run(self) -> TrainResult:
+        """Train until the episodes or the time budget are used up; write the files (module docstring)."""
+        s = self.settings
+        start = time.perf_counter() - (self.log[-1]["wall_s"] if self.log else 0.0)
+        budget = s.time_budget_s
+        bar = tqdm(
+            total=int(budget) if budget else s.episodes, initial=int(time.perf_counter() - start) if budget else
+            self.episodes_done, desc=f"train {s.algo}", unit="s" if budget else "ep", disable=not self.progress,
+        )  # fmt: skip
+        while self.episodes_done < s.episodes and not (budget and time.perf_counter() - start > budget):
+            rewards, losses, eps = self._round()
+            round_index = self.episodes_done // s.n_envs
+            wall = time.perf_counter() - start
+            for e, reward in enumerate(rewards):
+                row = {"episode": self.episodes_done + e + 1, "reward": float(reward)}
+                row.update({k: float(np.mean(v)) for k, v in losses.items()})
+                row.update({"epsilon": eps, "env_steps": self.env_steps, "wall_s": round(wall, 3)})
+                self.log.append(row)
+            self.episodes_done += len(rewards)
+            postfix = {"reward": f"{rewards.mean():.0f}", "eps": f"{eps:.2f}", "ep": self.episodes_done}
+            if s.select_every and (round_index + 1) % s.select_every == 0 and self.buffer.size >= self.config.warmup:
+                evaluation = self._evaluate()
+                self.log[-1].update(evaluation.row())
+                postfix.update(err_t=f"{evaluation.err_t:.1f}", err_f=f"{evaluation.err_f:.1f}", lost=evaluation.lost)
+            bar.set_postfix(postfix)
+            bar.update(int(time.perf_counter() - start) - bar.n if budget else len(rewards))
+            if (round_index + 1) % s.checkpoint_every == 0:
+                self._save()
+        bar.close()
+        self._save()
+        return self._finish(time.perf_counter() - start)
+
+    def _round(self) -> tuple[np.ndarray, dict[str, list[float]], float]:
+        """One round: n_envs episodes rolled out at once, learning as they go; (episode rewards, losses, epsilon)."""
+        s, cfg = self.settings, self.config
+        n_envs = min(s.n_envs, s.episodes - self.episodes_done)
+        round_index = self.episodes_done // s.n_envs
+        pool = Pool(s.n_fish, n_envs=n_envs, seed=s.seed * 1_000_003, model=self.model, task=self.task)
+        obs_filter = ObservationFilter(s.obs_smoothing) if s.obs_smoothing < 1.0 else np.asarray
+        feats = features(obs_filter(pool.reset(episode=round_index)))
+        episode_reward = np.zeros(n_envs)
+        losses: dict[str, list[float]] = {}
+        eps = cfg.epsilon_start
+        for _ in range(self.task.episode_steps // s.action_repeat):
+            eps = _epsilon(cfg, self.env_steps, self.total_env_steps)
+            actions = self.algo.act(feats, eps)
+            decision_reward = 0.0
+            for j in range(s.action_repeat):  # the decision's rewards, discounted per step
+                result = pool.step(actions)
+                decision_reward = decision_reward + cfg.gamma**j * result.reward
+                episode_reward += result.reward.mean(axis=-1)
+                if j < s.action_repeat - 1:
+                    obs_filter(result.obs)  # the on-board filter sees every observation
+            next_feats = features(obs_filter(result.obs))
+            transition = self.window.push(feats, actions, decision_reward, next_feats)
+            if transition is not None:
+                self.buffer.add(*transition)
+            feats = next_feats
+            self.env_steps += n_envs * s.action_repeat
+            self.vector_steps += 1
+            if self.buffer.size >= cfg.warmup and self.vector_steps % cfg.updates_every == 0:
+                for k, v in self.algo.update(self.buffer.sample(cfg.batch_size)).items():
+                    if not np.isfinite(v):
+                        raise ShoalError(
+                            f"training diverged: {k} became {v} at update {self.updates + 1} (episode "
+                            f"{self.episodes_done}); the last good checkpoint is kept in {self.checkpoint} "
+                            f"(lower lr, or raise grad_clip / huber_delta with --set)"
+                        )
+                    losses.setdefault(k, []).append(v)
+                self.updates += 1
+        self.window.clear()
+        return episode_reward, losses, eps
+
+    def _evaluate(self) -> GreedyEvaluation:
+        """The greedy evaluation of the current networks; the best so far is the one exported."""
+        s = self.settings
+        weights = self.algo.export()
+        evaluation = evaluate_weights(weights, s, self.model)
+        if self.best is None or evaluation.score < self.best[0]:
+            self.best = (evaluation.score, weights, self.episodes_done)
+        return evaluation
+
+    def _finish(self, wall_s: float) -> TrainResult:
+        s = self.settings
+        _write_csv(self.out / "train.csv", self.log)
+        title = f"{s.algo}, {s.n_fish} fish, seed {s.seed}"
+        plot_training(self.log, self.out / "curve.png", title, self.reference)
+        weights, episodes = (self.algo.export(), self.episodes_done) if self.best is None else self.best[1:]
+        policy_path = save_policy(
+            self.out / "policy.npz",
+            weights,
+            s.algo,
+            extra={
+                "name": f"{s.algo}-seed{s.seed}",
+                "training": asdict(s),
+                "episodes": episodes,
+                "trained_episodes": self.episodes_done,
+                "obs_smoothing": s.obs_smoothing,
+            },
+            stream_rule=s.stream_rule,
+        )
+        rewards = np.array([row["reward"] for row in self.log])
+        tail = rewards[-max(1, len(rewards) // 10) :]
+        evaluations = sum("eval_score" in row for row in self.log)
+        return TrainResult(self.out, policy_path, self.episodes_done, wall_s, float(tail.mean()), episodes, evaluations)
 
 
 def train(
@@ -137,108 +364,4 @@ def train(
     config_overrides: dict | None = None,
 ) -> TrainResult:
     """Train `settings.algo` and write its files to `out_dir` (see the module docstring)."""
-    out = Path(out_dir)
-    checkpoint = out / "checkpoint.pt"
-    cls = algorithm_class(settings.algo)
-    config = cls.config_class()
-    if config_overrides:
-        known = {f.name for f in fields(config)}
-        unknown = sorted(set(config_overrides) - known)
-        if unknown:
-            raise ShoalError(f"unknown {settings.algo} hyperparameter(s) {unknown}; known: {sorted(known)}")
-        config = replace(config, **config_overrides)
-    state = _load_checkpoint(checkpoint, settings) if resume else None
-    if not resume and checkpoint.exists():
-        raise ShoalError(f"{out} already holds a training run; pass --resume or choose another --out")
-    out.mkdir(parents=True, exist_ok=True)
-    torch.set_num_threads(1)
-
-    algo = cls(settings.n_fish, N_FEATURES, config, seed=settings.seed)
-    log: list[dict] = []
-    episodes_done = 0
-    if state is None and settings.init_from is not None:
-        # Another run's networks to start from: the same algorithm and number of agents, any model.
-        initial = _load_checkpoint(
-            Path(settings.init_from), settings, ("algo", "n_fish", "obs_smoothing"), "cannot start from --init"
-        )
-        algo.load_state_dict(initial["algo_state"])
-    if state is not None:
-        algo.load_state_dict(state["algo_state"])
-        algo.rng.bit_generator.state = json.loads(state["rng"])
-        log = json.loads(state["log"])
-        episodes_done = int(state["episodes_done"])
-    (out / "settings.json").write_text(json.dumps({"settings": asdict(settings), "config": asdict(config)}, indent=2))
-
-    buffer = ReplayBuffer(config.buffer_size, settings.n_fish, N_FEATURES, seed=settings.seed + episodes_done)
-    task = TaskConfig(slot_sampling=settings.slot_sampling, reward_from=settings.reward_from)
-    model = ModelConfig(dynamics=settings.dynamics)
-    steps_per_episode = task.episode_steps
-    total_env_steps = settings.episodes * steps_per_episode
-    env_steps = episodes_done * steps_per_episode
-    start = time.perf_counter() - (log[-1]["wall_s"] if log else 0.0)
-    bar = tqdm(
-        total=settings.episodes,
-        initial=episodes_done,
-        desc=f"train {settings.algo}",
-        unit="ep",
-        disable=not progress,
-    )
-    vector_steps = 0
-    window = NStepWindow(config.n_step, config.gamma)
-    while episodes_done < settings.episodes:
-        n_envs = min(settings.n_envs, settings.episodes - episodes_done)
-        round_index = episodes_done // settings.n_envs
-        pool = Pool(settings.n_fish, n_envs=n_envs, seed=settings.seed * 1_000_003, model=model, task=task)
-        obs_filter = ObservationFilter(settings.obs_smoothing) if settings.obs_smoothing < 1.0 else np.asarray
-        obs = pool.reset(episode=round_index)
-        feats = features(obs_filter(obs))
-        episode_reward = np.zeros(n_envs)
-        losses: dict[str, list[float]] = {}
-        for _ in range(steps_per_episode):
-            eps = _epsilon(config, env_steps, total_env_steps)
-            actions = algo.act(feats, eps)
-            result = pool.step(actions)
-            next_feats = features(obs_filter(result.obs))
-            transition = window.push(feats, actions, result.reward, next_feats)
-            if transition is not None:
-                buffer.add(*transition)
-            episode_reward += result.reward.mean(axis=-1)
-            feats = next_feats
-            env_steps += n_envs
-            vector_steps += 1
-            if buffer.size >= config.warmup and vector_steps % config.updates_every == 0:
-                for k, v in algo.update(buffer.sample(config.batch_size)).items():
-                    losses.setdefault(k, []).append(v)
-        window.clear()
-        wall = time.perf_counter() - start
-        for e in range(n_envs):
-            row = {"episode": episodes_done + e + 1, "reward": float(episode_reward[e])}
-            row.update({k: float(np.mean(v)) for k, v in losses.items()})
-            row.update({"epsilon": eps, "env_steps": env_steps, "wall_s": round(wall, 3)})
-            log.append(row)
-        episodes_done += n_envs
-        bar.update(n_envs)
-        bar.set_postfix(reward=f"{episode_reward.mean():.0f}", eps=f"{eps:.2f}")
-        if (round_index + 1) % settings.checkpoint_every == 0 or episodes_done >= settings.episodes:
-            _save_checkpoint(checkpoint, settings, algo, episodes_done, log)
-    bar.close()
-    wall = time.perf_counter() - start
-
-    _write_csv(out / "train.csv", log)
-    rewards = np.array([row["reward"] for row in log])
-    plot_curves(
-        {settings.algo: rewards}, out / "curve.png", f"{settings.algo}, {settings.n_fish} fish, seed {settings.seed}"
-    )
-    policy_path = save_policy(
-        out / "policy.npz",
-        algo.export(),
-        settings.algo,
-        extra={
-            "name": f"{settings.algo}-seed{settings.seed}",
-            "training": asdict(settings),
-            "episodes": episodes_done,
-            "obs_smoothing": settings.obs_smoothing,
-        },
-    )
-    tail = rewards[-max(1, len(rewards) // 10) :]
-    return TrainResult(out, policy_path, episodes_done, wall, float(tail.mean()))
+    return Trainer(settings, out_dir, resume, progress, config_overrides).run()

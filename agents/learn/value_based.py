@@ -41,7 +41,7 @@ class ValueBased(Algorithm):
         torch.manual_seed(seed)
         self.online = self.build()
         self.target = copy.deepcopy(self.online)
-        self.optimiser = torch.optim.Adam(self.online.parameters(), lr=config.lr, foreach=True)
+        self.optimiser = torch.optim.Adam(self.online.parameters(), lr=config.lr, fused=True)
 
     @abstractmethod
     def build(self) -> nn.ModuleDict:

@@ -25,15 +25,19 @@ def torch_module(name: str, command: str):
 def add_parsers(sub) -> None:
     """The train, reproduce and dynamics subcommands (parsing them needs no torch)."""
     from agents.learn import ALGORITHM_NAMES
-    from agents.learn.settings import ReproduceSettings, TrainSettings
+    from agents.learn.settings import BUDGETS, ReproduceSettings, TrainSettings
     from replay.fs_samples import FitSettings
-    from simhub.config import SLOT_SAMPLING
+    from simhub.config import MOTION_NOISE_DIRECTIONS, SLOT_SAMPLING
 
     t = TrainSettings()
     train = sub.add_parser("train", help="train C2VDN or a baseline in the batched pool; export a numpy policy")
     train.add_argument("--algo", choices=ALGORITHM_NAMES, required=True, help="algorithm")
     train.add_argument("--fish", type=int, default=t.n_fish, help=f"agents trained together (default {t.n_fish})")
-    train.add_argument("--episodes", type=int, default=t.episodes, help=f"training episodes (default {t.episodes})")
+    train.add_argument(
+        "--episodes", type=int, default=t.episodes, help=f"at most this many episodes (default {t.episodes})"
+    )
+    train.add_argument("--time-budget", type=float, default=t.time_budget_s,
+                       help=f"stop after this many seconds, 0: none (default {t.time_budget_s:g})")  # fmt: skip
     train.add_argument("--seed", type=int, default=t.seed, help=f"seed (default {t.seed})")
     train.add_argument("--out", required=True, help="output folder")
     train.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
@@ -42,16 +46,22 @@ def add_parsers(sub) -> None:
                        help=f"slot arcs per episode (default {t.slot_sampling})")  # fmt: skip
     train.add_argument("--dynamics", type=dynamics_arg, default=t.dynamics, help=DYNAMICS_HELP)
     train.add_argument("--init", help="start from another run's checkpoint.pt (fine-tuning), same algo and fish")
-    train.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a hyperparameter, e.g. gamma=0.99")
+    train.add_argument("--set", action="append", metavar="KEY=VALUE",
+                       help="override a training setting or hyperparameter, e.g. gamma=0.99 (JSON values)")  # fmt: skip
     train.set_defaults(func=cmd_train)
 
     r = ReproduceSettings()
     rep = sub.add_parser("reproduce", help="train all five algorithms over seeds; write the Table II analogue")
     rep.add_argument("--seeds", type=int, default=r.seeds, help=f"seeds per algorithm (default {r.seeds})")
     rep.add_argument("--out", required=True, help="output folder (an interrupted run continues there)")
+    rep.add_argument("--budget", choices=BUDGETS, default=r.budget,
+                     help="paper: 1500 training episodes; recipe: its time budget (default paper)")  # fmt: skip
     rep.add_argument(
-        "--episodes", type=int, default=r.episodes, help=f"training episodes per run (default {r.episodes})"
+        "--episodes", type=int, help="instead of the budget: this many episodes, no evaluations (a quick look)"
     )
+    rep.add_argument("--ppo-seeds", type=int, default=r.ppo_seeds, help="also the PPO reference on this many seeds")
+    rep.add_argument("--noise-direction", choices=MOTION_NOISE_DIRECTIONS, default=r.motion_noise_direction,
+                     help="e_M's reading for training and evaluation (default uniform)")  # fmt: skip
     rep.add_argument("--eval-episodes", type=int, default=r.eval_episodes, help="evaluation episodes per fish count")
     rep.add_argument("--workers", type=int, default=r.workers, help=f"training processes at once (default {r.workers})")
     rep.add_argument("--algo", action="append", choices=ALGORITHM_NAMES, help="only these algorithms (default all)")
@@ -86,7 +96,9 @@ def add_parsers(sub) -> None:
 def _overrides(items: list[str] | None) -> dict:
     overrides = {}
     for item in items or []:
-        key, _, value = item.partition("=")
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ShoalError(f"--set expects KEY=JSON_VALUE, got {item!r}")
         try:
             overrides[key] = json.loads(value)
         except json.JSONDecodeError:
@@ -100,12 +112,18 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     training = torch_module("agents.learn.train", "train")
     settings = TrainSettings(
-        algo=args.algo, n_fish=args.fish, episodes=args.episodes, seed=args.seed, n_envs=args.envs,
-        slot_sampling=args.formations, dynamics=args.dynamics, init_from=args.init,
+        algo=args.algo, n_fish=args.fish, episodes=args.episodes, time_budget_s=args.time_budget, seed=args.seed,
+        n_envs=args.envs, slot_sampling=args.formations, dynamics=args.dynamics, init_from=args.init,
     )  # fmt: skip
-    result = training.train(settings, args.out, resume=args.resume, config_overrides=_overrides(args.set))
+    settings, hyperparameters = training.apply_overrides(settings, _overrides(args.set))
+    result = training.train(settings, args.out, resume=args.resume, config_overrides=hyperparameters)
+    chosen = (
+        f"exported the policy of episode {result.exported_episodes}, best of {result.evaluations} greedy evaluations"
+        if result.evaluations
+        else "exported the last policy (no greedy evaluation ran)"
+    )
     print(
-        f"trained {args.algo}: {result.episodes} episodes in {result.wall_s:.1f} s; "
+        f"trained {args.algo}: {result.episodes} episodes in {result.wall_s:.1f} s; {chosen}; "
         f"last-10% mean episode reward {result.final_reward:.1f}\n"
         f"policy {result.policy_path}; log {result.out_dir / 'train.csv'}; curve {result.out_dir / 'curve.png'}"
     )
@@ -119,8 +137,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     torch_module("torch", "reproduce")  # the training runs in worker processes: check before starting them
     repro = torch_module("agents.learn.reproduce", "reproduce")
     settings = ReproduceSettings(
-        seeds=args.seeds, episodes=args.episodes, eval_episodes=args.eval_episodes, workers=args.workers
-    )
+        seeds=args.seeds, budget=args.budget, episodes=args.episodes, eval_episodes=args.eval_episodes,
+        workers=args.workers, ppo_seeds=args.ppo_seeds, motion_noise_direction=args.noise_direction,
+    )  # fmt: skip
     summary = repro.reproduce(settings, args.out, tuple(args.algo) if args.algo else repro.ALGORITHM_ORDER)
     print((Path(args.out) / "table2.md").read_text())
     print(f"wall time {summary['wall_s'] / 60:.1f} min; files in {args.out}")

@@ -60,9 +60,13 @@ def add_parsers(sub) -> None:
     ev.add_argument("--episodes", type=int, default=e.episodes, help=f"episodes per fish count (default {e.episodes})")
     ev.add_argument("--steps", type=int, default=e.steps, help=f"steps per episode (default {e.steps} = 60 s)")
     ev.add_argument("--seed", type=int, default=e.seed, help=f"seed of the first episode (default {e.seed})")
+    ev.add_argument("--slots", type=slots_arg, default=e.slots, help=SLOTS_HELP)
     ev.add_argument("--dynamics", type=dynamics_arg, default="table", help=DYNAMICS_HELP)
     ev.add_argument("--neighbours", choices=NEIGHBOURS, default=default_of(TaskConfig, "neighbours"),
                     help="neighbour rule")  # fmt: skip
+    ev.add_argument("--protocol", action="store_true",
+                    help="the six cases of docs/learning.md (4, 10 fish R_C 80; 3 triangles R_C 70; 30 fish R_C 90), "
+                         "steady window")  # fmt: skip
     ev.add_argument("--json", action="store_true", help='print {"results": [ROW, ...]}')
     ev.set_defaults(func=cmd_eval)
 
@@ -123,20 +127,25 @@ def cmd_demo(args: argparse.Namespace) -> int:
 def cmd_eval(args: argparse.Namespace) -> int:
     """The paper's scalability experiment for one policy."""
     from agents import load_policy
-    from agents.evaluate import EvalSettings, evaluate, format_rows
+    from agents.evaluate import EvalSettings, evaluate, evaluate_protocol, format_rows
     from agents.registry import POLICY_NAMES
     from simhub import ModelConfig, TaskConfig
 
     task = TaskConfig(neighbours=args.neighbours)
     policy = load_policy(args.policy, perceptual_radius_cm=task.perceptual_radius_cm)
     name = args.policy if args.policy in POLICY_NAMES else policy.name
+    if args.protocol:
+        rows = evaluate_protocol(policy, name, args.episodes, args.seed, args.steps,
+                                 model=ModelConfig(dynamics=args.dynamics), progress=not args.json)  # fmt: skip
+        print(json.dumps({"results": rows}) if args.json else format_rows(rows))
+        return 0
     settings = EvalSettings(
         fish_counts=tuple(args.fish or default_of(EvalSettings, "fish_counts")), radius_cm=args.radius,
-        episodes=args.episodes, steps=args.steps, seed=args.seed,
+        episodes=args.episodes, steps=args.steps, seed=args.seed, slots=args.slots,
     )  # fmt: skip
     rows = evaluate(
         policy, name, list(settings.fish_counts), settings.radius_cm, settings.episodes, settings.seed, settings.steps,
-        model=ModelConfig(dynamics=args.dynamics), task=task, progress=not args.json,
+        model=ModelConfig(dynamics=args.dynamics), task=task, progress=not args.json, slots=settings.slots,
     )  # fmt: skip
     print(json.dumps({"results": rows}) if args.json else format_rows(rows))
     return 0

@@ -1,0 +1,92 @@
+"""The greedy evaluation during training: the policy as exported, on seeds of its own, in the evaluation's shapes.
+
+Every `select_every` rounds the trainer exports the greedy policy and runs it (numpy, as a robot
+would) on `SELECTION_CASES` from `select_seed` on: seeds kept apart from every seed a result is
+reported on. Its steady-window err_t and err_f go into train.csv and curve.png, and the lowest
+score picks the checkpoint that is exported. The score is the sum over cases of mean steady err_t
++ err_f (cm^2) plus LOST_PENALTY_CM2 for every episode with a lost fish: a fish whose steady mean
+squared distance to the circle exceeds simhub.metrics.LOST_CM2.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from agents.policy_file import NumpyPolicy, PolicyWeights
+from simhub.config import ModelConfig
+from simhub.episode import Policy, run_episodes
+
+SELECTION_CASES = ((4, 80.0, "equal"), (10, 80.0, "equal"), (3, 70.0, "right_30_60"), (30, 90.0, "equal"))
+"""(fish, R_C cm, slots) of the evaluation during training: the evaluation protocol's shapes, on seeds of their own."""
+SELECTION_EPISODES = 6
+SELECTION_STEPS = 1000
+LOST_PENALTY_CM2 = 100.0
+
+
+@dataclass(frozen=True)
+class GreedyEvaluation:
+    """One evaluation: per case (mean steady err_t, mean steady err_f, episodes with a lost fish), and its score."""
+
+    cases: dict[str, tuple[float, float, int]]
+    score: float
+
+    @property
+    def err_t(self) -> float:
+        """Mean over cases of the steady err_t (cm^2)."""
+        return float(np.mean([c[0] for c in self.cases.values()]))
+
+    @property
+    def err_f(self) -> float:
+        """Mean over cases of the steady err_f (cm^2)."""
+        return float(np.mean([c[1] for c in self.cases.values()]))
+
+    @property
+    def lost(self) -> int:
+        """Episodes with a lost fish, over all cases."""
+        return sum(c[2] for c in self.cases.values())
+
+    def row(self) -> dict:
+        """Its columns in train.csv."""
+        out = {
+            "eval_score": round(self.score, 3),
+            "eval_err_t": round(self.err_t, 4),
+            "eval_err_f": round(self.err_f, 4),
+        }
+        out["eval_lost"] = self.lost
+        for name, (t, f, lost) in self.cases.items():
+            out[f"eval_{name}_err_t"], out[f"eval_{name}_err_f"], out[f"eval_{name}_lost"] = (
+                round(t, 4),
+                round(f, 4),
+                lost,
+            )
+        return out
+
+
+def evaluate_policy(
+    policy: Policy,
+    seed: int,
+    model: ModelConfig | None = None,
+    episodes: int = SELECTION_EPISODES,
+    steps: int = SELECTION_STEPS,
+) -> GreedyEvaluation:
+    """`policy` on the selection cases, episodes seeded seed, seed + 1, ..."""
+    cases, score = {}, 0.0
+    for n_fish, radius_cm, slots in SELECTION_CASES:
+        results = run_episodes(policy, n_fish, steps, episodes=episodes, seed=seed, radius_cm=radius_cm, slots=slots,
+                               model=model)  # fmt: skip
+        rows = [r.rows()[1] for r in results]
+        err_t = float(np.mean([r["err_t"] for r in rows]))
+        err_f = float(np.mean([r["err_f"] for r in rows]))
+        lost = sum(r.lost_fish() > 0 for r in results)
+        cases[f"{n_fish}f"] = (err_t, err_f, lost)
+        score += err_t + err_f + LOST_PENALTY_CM2 * lost
+    return GreedyEvaluation(cases, score)
+
+
+def evaluate_weights(weights: PolicyWeights, settings, model: ModelConfig | None = None) -> GreedyEvaluation:
+    """An exported network, run with numpy as the robot runs it, on the selection cases of TrainSettings `settings`."""
+    meta = {"stream_rule": settings.stream_rule, "obs_smoothing": settings.obs_smoothing}
+    policy = NumpyPolicy(weights, meta)
+    return evaluate_policy(policy, settings.select_seed, model, settings.select_episodes, settings.select_steps)
