@@ -99,26 +99,19 @@ class NumpyPolicy:
             self._per_fish[fish_ids] = [(w[index], b[index]) for w, b in self.weights.streams]
         return self._per_fish[fish_ids]
 
-    def _mean_stream(self) -> list[tuple[np.ndarray, np.ndarray]]:
-        """The S streams side by side as one network whose output is the mean of theirs (first layer
-        concatenated, middle layers block-diagonal, last layer stacked / S): one matmul per layer for every fish."""
+    def _mean_of_streams(self, x: np.ndarray) -> np.ndarray:
+        """(..., N, out): the mean over the S streams of each stream's output, every fish through every stream
+        (the first layer as one matmul of the streams side by side, the others batched per stream)."""
+        layers = self.weights.streams
         if self._merged is None:
-            layers, n, last = self.weights.streams, self.weights.n_streams, len(self.weights.streams) - 1
-            merged = []
-            for k, (w, b) in enumerate(layers):
-                if len(layers) == 1:
-                    merged.append((w.mean(axis=0), b.mean(axis=0)))
-                elif k == 0:
-                    merged.append((np.concatenate(list(w), axis=1), np.concatenate(list(b))))
-                elif k < last:
-                    block = np.zeros((n * w.shape[1], n * w.shape[2]))
-                    for s in range(n):
-                        block[s * w.shape[1] : (s + 1) * w.shape[1], s * w.shape[2] : (s + 1) * w.shape[2]] = w[s]
-                    merged.append((block, np.concatenate(list(b))))
-                else:
-                    merged.append((np.concatenate(list(w), axis=0) / n, b.mean(axis=0)))
-            self._merged = merged
-        return self._merged
+            w, b = layers[0]
+            self._merged = [(np.concatenate(list(w), axis=1), np.concatenate(list(b)))]
+        w0, b0 = self._merged[0]
+        n_streams = self.weights.n_streams
+        h = (x @ w0 + b0).reshape(*x.shape[:-1], n_streams, -1)  # (..., N, S, hidden)
+        for w, b in layers[1:]:
+            h = np.matmul(np.maximum(h, 0.0)[..., None, :], w)[..., 0, :] + b
+        return h.mean(axis=-2)
 
     def q_values(self, obs: np.ndarray, fish_ids: np.ndarray | list[int] | None = None) -> np.ndarray:
         """(..., N, 15): Q values ('q', 'dueling') or logits ('actor') of each fish's stream.
@@ -136,7 +129,7 @@ class NumpyPolicy:
             raise ShoalError(f"fish_ids must name each of the {obs.shape[-2]} fish, got {len(ids)}")
         x = features(obs).astype(np.float64)
         if self.stream_rule == "mean":
-            out = _dense_stack(x, self._mean_stream(), per_fish=False)
+            out = self._mean_of_streams(x)
         else:
             out = _dense_stack(x, self._streams_for(ids), per_fish=True)
         if with_value and self.weights.head == "dueling":

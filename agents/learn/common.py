@@ -51,8 +51,9 @@ class BaseConfig:
     """Exploration rate at the start."""
     epsilon_end: float = 0.05
     """Exploration rate after the decay."""
-    epsilon_decay_fraction: float = 0.1
-    """Fraction of the episode budget (TrainSettings.episodes) over which exploration decays linearly."""
+    epsilon_decay_fraction: float = 1 / 6
+    """Fraction of the episode budget (TrainSettings.episodes) over which exploration decays linearly (4000 of
+    the recipe's 24000 episodes)."""
 
 
 class EnsembleLinear(nn.Module):

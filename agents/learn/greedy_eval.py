@@ -18,7 +18,10 @@ from agents.policy_file import NumpyPolicy, PolicyWeights
 from simhub.config import ModelConfig
 from simhub.episode import Policy, run_episodes
 
-SELECTION_CASES = ((4, 80.0, "equal"), (10, 80.0, "equal"), (3, 70.0, "right_30_60"), (30, 90.0, "equal"))
+SELECTION_CASES = (
+    (4, 80.0, "equal"), (10, 80.0, "equal"), (3, 70.0, "equilateral"), (3, 70.0, "isosceles_right"),
+    (3, 70.0, "right_30_60"), (30, 90.0, "equal"),
+)  # fmt: skip
 """(fish, R_C cm, slots) of the evaluation during training: the evaluation protocol's shapes, on seeds of their own."""
 SELECTION_EPISODES = 6
 SELECTION_STEPS = 1000
@@ -80,7 +83,7 @@ def evaluate_policy(
         err_t = float(np.mean([r["err_t"] for r in rows]))
         err_f = float(np.mean([r["err_f"] for r in rows]))
         lost = sum(r.lost_fish() > 0 for r in results)
-        cases[f"{n_fish}f"] = (err_t, err_f, lost)
+        cases[f"{n_fish}f" if slots == "equal" else f"{n_fish}f_{slots}"] = (err_t, err_f, lost)
         score += err_t + err_f + LOST_PENALTY_CM2 * lost
     return GreedyEvaluation(cases, score)
 

@@ -45,6 +45,8 @@ def train_settings(algo: str, seed: int, settings: ReproduceSettings) -> TrainSe
         base = replace(base, episodes=settings.episodes, time_budget_s=0.0, select_every=0)
     elif settings.budget == "paper":
         base = replace(base, episodes=1500, time_budget_s=0.0)
+    else:  # the recipe's episodes, without its wall-time cap: runs that share the machine stay a function of seed
+        base = replace(base, time_budget_s=0.0)
     return replace(base, dynamics=settings.dynamics, motion_noise_direction=settings.motion_noise_direction)
 
 

@@ -22,11 +22,10 @@ class TrainSettings:
     """Algorithm name (agents.learn.ALGORITHM_NAMES)."""
     n_fish: int = 3
     """Agents trained together (the paper: 3)."""
-    episodes: int = 40_000
-    """At most this many training episodes (exploration decays over the first tenth of them); the time budget
-    usually ends the run first."""
-    time_budget_s: float = 840.0
-    """Stop after this much wall time, evaluations included (0: no limit, `episodes` ends the run)."""
+    episodes: int = 24_000
+    """Training episodes of 300 steps, 64 at a time (the paper: 1500; exploration decays over the first sixth)."""
+    time_budget_s: float = 900.0
+    """A cap: stop after this much wall time, evaluations included, if the episodes are not done (0: none)."""
     seed: int = 0
     """Seed of the pool, the networks and exploration."""
     n_envs: int = 64
@@ -64,7 +63,7 @@ class TrainSettings:
     """Rounds of n_envs episodes between greedy evaluations on the selection seeds; the best is exported."""
     select_seed: int = 30_000
     """First seed of those evaluations: kept apart from every seed a result is reported on."""
-    select_episodes: int = 6
+    select_episodes: int = 12
     """Episodes per case of each evaluation (agents.learn.greedy_eval.SELECTION_CASES)."""
     select_steps: int = 1000
     """Steps per episode of each evaluation (its second half is the steady window)."""

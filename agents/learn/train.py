@@ -254,10 +254,8 @@ class Trainer:
         s = self.settings
         start = time.perf_counter() - (self.log[-1]["wall_s"] if self.log else 0.0)
         budget = s.time_budget_s
-        bar = tqdm(
-            total=int(budget) if budget else s.episodes, initial=int(time.perf_counter() - start) if budget else
-            self.episodes_done, desc=f"train {s.algo}", unit="s" if budget else "ep", disable=not self.progress,
-        )  # fmt: skip
+        bar = tqdm(total=s.episodes, initial=self.episodes_done, desc=f"train {s.algo}", unit="ep",
+                   disable=not self.progress)  # fmt: skip
         while self.episodes_done < s.episodes and not (budget and time.perf_counter() - start > budget):
             rewards, losses, eps = self._round()
             round_index = self.episodes_done // s.n_envs
@@ -274,7 +272,7 @@ class Trainer:
                 self.log[-1].update(evaluation.row())
                 postfix.update(err_t=f"{evaluation.err_t:.1f}", err_f=f"{evaluation.err_f:.1f}", lost=evaluation.lost)
             bar.set_postfix(postfix)
-            bar.update(int(time.perf_counter() - start) - bar.n if budget else len(rewards))
+            bar.update(len(rewards))
             if (round_index + 1) % s.checkpoint_every == 0:
                 self._save()
         bar.close()
