@@ -204,3 +204,13 @@ def test_a_loss_that_becomes_nan_stops_the_run_and_keeps_the_last_good_checkpoin
     state = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
     assert 0 < state["episodes_done"] < 48  # the rounds before the NaN
     assert all(torch.isfinite(p).all() for p in state["algo_state"]["online"].values())
+
+
+def test_a_training_run_is_a_pure_function_of_its_seed_and_settings(tmp_path):
+    settings = TrainSettings(algo="c2vdn", episodes=32, seed=4, **TINY)
+    for run in ("a", "b"):
+        train(settings, tmp_path / run, progress=False, config_overrides=QUICK)
+    rewards = [[row["reward"] for row in csv.DictReader(open(tmp_path / run / "train.csv"))] for run in ("a", "b")]
+    assert rewards[0] == rewards[1] and len(rewards[0]) == 32
+    with np.load(tmp_path / "a" / "policy.npz") as a, np.load(tmp_path / "b" / "policy.npz") as b:
+        assert all(np.array_equal(a[k], b[k]) for k in a.files if k != "meta")
