@@ -124,8 +124,20 @@ def test_reproduce_writes_the_table_and_the_reward_figure(tmp_path):
     )
     assert done.returncode == 0, done.stderr
     table = (out / "table2.md").read_text()
-    assert "| vdn |" in table and "| ddpg |" in table and "| classical |" in table and "0.61 +- 0.58" not in table
+    assert "| vdn (1) |" in table and "| ddpg (1) |" in table and "| classical (1) |" in table
+    assert "0.61 +- 0.58" not in table
     summary = json.loads((out / "table2.json").read_text())
     assert set(summary["table"]) == {"vdn", "ddpg", "classical"} and summary["wall_s"] > 0
     assert summary["paper"]["c2vdn"]["4"]["err_t"] == 0.61
     assert (out / "training_reward.png").read_bytes()[:4] == b"\x89PNG"
+
+    # a look at a run still going: only the finished runs, nothing trained
+    (out / "ddpg" / "seed0" / "eval.json").unlink()
+    looked = shoal("reproduce", "--seeds", "1", "--episodes", "16", "--eval-episodes", "1", "--algo", "vdn",
+                   "--algo", "ddpg", "--out", str(out), "--table-only", timeout=300)  # fmt: skip
+    assert looked.returncode == 0, looked.stderr
+    table = (out / "table2.md").read_text()
+    assert "| vdn (1) |" in table and "| ddpg" not in table
+    assert not (out / "ddpg" / "seed0" / "eval.json").exists()
+    empty = shoal("reproduce", "--out", str(tmp_path / "nothing"), "--table-only", timeout=60)
+    assert empty.returncode == 2 and "is not a folder of reproduce runs" in empty.stderr

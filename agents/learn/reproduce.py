@@ -11,6 +11,7 @@ and the episodes with a lost fish.
 
 from __future__ import annotations
 
+import csv
 import json
 import multiprocessing
 import time
@@ -25,6 +26,7 @@ from agents.evaluate import evaluate
 from agents.learn.settings import ReproduceSettings, TrainSettings
 from agents.registry import load_policy
 from simhub.config import ModelConfig
+from simhub.errors import ShoalError
 
 ALGORITHM_ORDER = ("c2vdn", "vdn", "maddpg", "dqn", "ddpg")
 PAPER_TABLE_II = {
@@ -93,6 +95,29 @@ def _train_and_evaluate_ppo(seed: int, settings: ReproduceSettings, out: Path) -
     return record
 
 
+def finished_runs(out: Path, settings: ReproduceSettings, algorithms: tuple[str, ...]) -> list[dict]:
+    """The evaluated runs in out of these algorithms' seeds and the PPO seeds, in table order."""
+    records = []
+    for algo, seeds in [*((a, settings.seeds) for a in algorithms), ("ppo", settings.ppo_seeds)]:
+        for seed in range(seeds):
+            path = out / algo / f"seed{seed}" / "eval.json"
+            if path.exists():
+                record = json.loads(path.read_text())
+                if record.get("train_wall_s") is None:  # a policy trained elsewhere: its own log has the time
+                    record["train_wall_s"] = _logged_wall_s(path.parent)
+                records.append(record)
+    return records
+
+
+def _logged_wall_s(run_dir: Path) -> float | None:
+    csv_path = run_dir / "train.csv"
+    if not csv_path.exists():
+        return None
+    with open(csv_path) as f:
+        rows = list(csv.DictReader(f))
+    return float(rows[-1]["wall_s"]) if rows else None
+
+
 def aggregate(records: list[dict], window: str = "steady") -> dict:
     """algo -> fish -> {err_t, err_t_std, ... over seeds, err_t_worst, err_f_worst, lost_episodes, runs}."""
     table: dict = {}
@@ -115,17 +140,21 @@ def aggregate(records: list[dict], window: str = "steady") -> dict:
     return table
 
 
-def markdown(table: dict, settings: ReproduceSettings, wall_s: float, order: list[str]) -> str:
+def markdown(table: dict, settings: ReproduceSettings, wall_s: float, order: list[str], records: list[dict]) -> str:
     """Table II as markdown, rows in `order`."""
     budget = "1500 training episodes (the paper's)" if settings.budget == "paper" else "the recipe's time budget"
     if settings.episodes is not None:
         budget = f"{settings.episodes} training episodes"
+    walls = [r["train_wall_s"] for r in records if r.get("train_wall_s") is not None]
+    training = (f"median {np.median(walls) / 60:.1f} min, {sum(walls) / 60:.0f} min over {len(walls)} runs"
+                if walls else "not logged")  # fmt: skip
     lines = [
         f"Steady window; {settings.seeds} seeds x {budget}; evaluation {settings.eval_episodes} episodes x "
         f"{settings.eval_steps} steps per seed on R_C = {settings.radius_cm:g} cm from seed {settings.eval_seed}; "
         f"e_M {settings.motion_noise_direction}. Mean +- std over seeds of each seed's mean, the worst episode in "
         "brackets, lost: episodes with a fish off the circle (err_t > 25 / any fish > 25 cm^2). "
-        f"err = the paper's formula (cm^2). Wall time {wall_s / 60:.1f} min.",
+        f"err = the paper's formula (cm^2). Wall time of this invocation {wall_s / 60:.1f} min; "
+        f"training time per run: {training}. Runs per row in brackets after the name.",
         "",
         "| policy | 4 fish err_t | 4 fish err_f | 4: lost | 10 fish err_t | 10 fish err_f | 10: lost "
         "| paper 4: err_t / err_f | paper 10: err_t / err_f |",
@@ -143,29 +172,36 @@ def markdown(table: dict, settings: ReproduceSettings, wall_s: float, order: lis
         paper = PAPER_TABLE_II.get(algo)
         for n in FISH_COUNTS:
             cells.append(f"{paper[n][0]} +- {paper[n][1]} / {paper[n][2]} +- {paper[n][3]}" if paper else "-")
-        lines.append(f"| {algo} | " + " | ".join(cells) + " |")
+        runs = table[algo][FISH_COUNTS[0]]["runs"]
+        lines.append(f"| {algo} ({runs}) | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
-def reproduce(settings: ReproduceSettings, out_dir: str | Path, algorithms: tuple[str, ...] = ALGORITHM_ORDER) -> dict:
-    """Train, evaluate, and write table2.md, table2.json and training_reward.png into out_dir."""
+def reproduce(settings: ReproduceSettings, out_dir: str | Path, algorithms: tuple[str, ...] = ALGORITHM_ORDER,
+              train: bool = True) -> dict:
+    """Train, evaluate, and write table2.md, table2.json and training_reward.png into out_dir.
+
+    With train=False only the runs already finished in out_dir are tabulated (a look at a run still going)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     context = multiprocessing.get_context("spawn")
-    records = []
-    with ProcessPoolExecutor(max_workers=settings.workers, mp_context=context) as pool:
-        futures = [pool.submit(_train_and_evaluate, a, s, settings, out) for s in range(settings.seeds)
-                   for a in algorithms]  # fmt: skip
-        futures += [pool.submit(_train_and_evaluate_ppo, s, settings, out) for s in range(settings.ppo_seeds)]
-        for future in tqdm(as_completed(futures), total=len(futures), desc="reproduce", unit="run"):
-            records.append(future.result())
+    if train:
+        with ProcessPoolExecutor(max_workers=settings.workers, mp_context=context) as pool:
+            futures = [pool.submit(_train_and_evaluate, a, s, settings, out) for s in range(settings.seeds)
+                       for a in algorithms]  # fmt: skip
+            futures += [pool.submit(_train_and_evaluate_ppo, s, settings, out) for s in range(settings.ppo_seeds)]
+            for future in tqdm(as_completed(futures), total=len(futures), desc="reproduce", unit="run"):
+                future.result()
+    records = finished_runs(out, settings, algorithms)
+    if not records:
+        raise ShoalError(f"no finished run in {out}: expected ALGO/seedS/eval.json (run without --table-only first)")
     records.append({"algo": "classical", "seed": None, "rows": _evaluate(load_policy("classical"), "classical",
                                                                          settings)})  # fmt: skip
     wall = time.perf_counter() - started
     table = aggregate(records)
     order = [*ALGORITHM_ORDER, "ppo", "classical"]
-    (out / "table2.md").write_text(markdown(table, settings, wall, order))
+    (out / "table2.md").write_text(markdown(table, settings, wall, order, records))
     summary = {
         "settings": asdict(settings),
         "wall_s": wall,

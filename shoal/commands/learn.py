@@ -65,6 +65,8 @@ def add_parsers(sub) -> None:
     rep.add_argument("--eval-episodes", type=int, default=r.eval_episodes, help="evaluation episodes per fish count")
     rep.add_argument("--workers", type=int, default=r.workers, help=f"training processes at once (default {r.workers})")
     rep.add_argument("--algo", action="append", choices=ALGORITHM_NAMES, help="only these algorithms (default all)")
+    rep.add_argument("--table-only", action="store_true",
+                     help="train nothing: tabulate the runs already finished in OUT (a look at a run still going)")  # fmt: skip
     rep.set_defaults(func=cmd_reproduce)
 
     f = FitSettings()
@@ -136,11 +138,14 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
     torch_module("torch", "reproduce")  # the training runs in worker processes: check before starting them
     repro = torch_module("agents.learn.reproduce", "reproduce")
+    if args.table_only and not Path(args.out).is_dir():
+        raise ShoalError(f"--table-only: {args.out} is not a folder of reproduce runs")
     settings = ReproduceSettings(
         seeds=args.seeds, budget=args.budget, episodes=args.episodes, eval_episodes=args.eval_episodes,
         workers=args.workers, ppo_seeds=args.ppo_seeds, motion_noise_direction=args.noise_direction,
     )  # fmt: skip
-    summary = repro.reproduce(settings, args.out, tuple(args.algo) if args.algo else repro.ALGORITHM_ORDER)
+    algorithms = tuple(args.algo) if args.algo else repro.ALGORITHM_ORDER
+    summary = repro.reproduce(settings, args.out, algorithms, train=not args.table_only)
     print((Path(args.out) / "table2.md").read_text())
     print(f"wall time {summary['wall_s'] / 60:.1f} min; files in {args.out}")
     return 0
