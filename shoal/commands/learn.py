@@ -66,7 +66,7 @@ def add_parsers(sub) -> None:
     rep.add_argument("--workers", type=int, default=r.workers, help=f"training processes at once (default {r.workers})")
     rep.add_argument("--algo", action="append", choices=ALGORITHM_NAMES, help="only these algorithms (default all)")
     rep.add_argument("--table-only", action="store_true",
-                     help="train nothing: tabulate the runs already finished in OUT (a look at a run still going)")  # fmt: skip
+                     help="train nothing: tabulate the runs finished in OUT (a look at a run still going)")  # fmt: skip
     rep.set_defaults(func=cmd_reproduce)
 
     f = FitSettings()
