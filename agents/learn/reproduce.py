@@ -177,8 +177,9 @@ def markdown(table: dict, settings: ReproduceSettings, wall_s: float, order: lis
     return "\n".join(lines) + "\n"
 
 
-def reproduce(settings: ReproduceSettings, out_dir: str | Path, algorithms: tuple[str, ...] = ALGORITHM_ORDER,
-              train: bool = True) -> dict:
+def reproduce(
+    settings: ReproduceSettings, out_dir: str | Path, algorithms: tuple[str, ...] = ALGORITHM_ORDER, train: bool = True
+) -> dict:
     """Train, evaluate, and write table2.md, table2.json and training_reward.png into out_dir.
 
     With train=False only the runs already finished in out_dir are tabulated (a look at a run still going)."""
