@@ -136,8 +136,11 @@ def test_reproduce_writes_the_table_and_the_reward_figure(tmp_path):
     looked = shoal("reproduce", "--seeds", "1", "--episodes", "16", "--eval-episodes", "1", "--algo", "vdn",
                    "--algo", "ddpg", "--out", str(out), "--table-only", timeout=300)  # fmt: skip
     assert looked.returncode == 0, looked.stderr
-    table = (out / "table2.md").read_text()
-    assert "| vdn (1) |" in table and "| ddpg" not in table
+    so_far = (out / "table2-so-far.md").read_text()
+    assert "| vdn (1) |" in so_far and "| ddpg" not in so_far and so_far in looked.stdout
+    assert (out / "table2.md").read_text() == table  # the finished run's table stays
+    ledger = json.loads((out / "invocations.json").read_text())
+    assert len(ledger) == 1 and ledger[0]["runs_finished"] == 2 and ledger[0]["wall_s"] == summary["wall_s"]
     assert not (out / "ddpg" / "seed0" / "eval.json").exists()
     empty = shoal("reproduce", "--out", str(tmp_path / "nothing"), "--table-only", timeout=60)
     assert empty.returncode == 2 and "is not a folder of reproduce runs" in empty.stderr

@@ -118,6 +118,29 @@ def _logged_wall_s(run_dir: Path) -> float | None:
     return float(rows[-1]["wall_s"]) if rows else None
 
 
+INVOCATIONS = "invocations.json"
+"""Every training invocation of reproduce in a folder: date, wall time, runs finished by then."""
+
+
+def _invocations(out: Path) -> list[dict]:
+    path = out / INVOCATIONS
+    return json.loads(path.read_text()) if path.exists() else []
+
+
+def _log_invocation(out: Path, wall_s: float, finished: int) -> list[dict]:
+    invocations = [*_invocations(out), {"ended": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "wall_s": wall_s,
+                                        "runs_finished": finished}]  # fmt: skip
+    (out / INVOCATIONS).write_text(json.dumps(invocations, indent=1))
+    return invocations
+
+
+def _wall_text(invocations: list[dict]) -> str:
+    if not invocations:
+        return "not logged"
+    total = sum(i["wall_s"] for i in invocations)
+    return f"{total / 60:.1f} min" + (f" over {len(invocations)} invocations" if len(invocations) > 1 else "")
+
+
 def aggregate(records: list[dict], window: str = "steady") -> dict:
     """algo -> fish -> {err_t, err_t_std, ... over seeds, err_t_worst, err_f_worst, lost_episodes, runs}."""
     table: dict = {}
@@ -140,7 +163,9 @@ def aggregate(records: list[dict], window: str = "steady") -> dict:
     return table
 
 
-def markdown(table: dict, settings: ReproduceSettings, wall_s: float, order: list[str], records: list[dict]) -> str:
+def markdown(
+    table: dict, settings: ReproduceSettings, order: list[str], records: list[dict], invocations: list[dict]
+) -> str:
     """Table II as markdown, rows in `order`."""
     budget = "1500 training episodes (the paper's)" if settings.budget == "paper" else "the recipe's time budget"
     if settings.episodes is not None:
@@ -153,7 +178,7 @@ def markdown(table: dict, settings: ReproduceSettings, wall_s: float, order: lis
         f"{settings.eval_steps} steps per seed on R_C = {settings.radius_cm:g} cm from seed {settings.eval_seed}; "
         f"e_M {settings.motion_noise_direction}. Mean +- std over seeds of each seed's mean, the worst episode in "
         "brackets, lost: episodes with a fish off the circle (err_t > 25 / any fish > 25 cm^2). "
-        f"err = the paper's formula (cm^2). Wall time of this invocation {wall_s / 60:.1f} min; "
+        f"err = the paper's formula (cm^2). Wall time {_wall_text(invocations)}; "
         f"training time per run: {training}. Runs per row in brackets after the name.",
         "",
         "| policy | 4 fish err_t | 4 fish err_f | 4: lost | 10 fish err_t | 10 fish err_f | 10: lost "
@@ -182,7 +207,8 @@ def reproduce(
 ) -> dict:
     """Train, evaluate, and write table2.md, table2.json and training_reward.png into out_dir.
 
-    With train=False only the runs already finished in out_dir are tabulated (a look at a run still going)."""
+    With train=False only the runs already finished in out_dir are tabulated, into table2-so-far.md and
+    table2-so-far.json (a look at a run still going; the finished run's table stays as it was)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
@@ -200,12 +226,15 @@ def reproduce(
     records.append({"algo": "classical", "seed": None, "rows": _evaluate(load_policy("classical"), "classical",
                                                                          settings)})  # fmt: skip
     wall = time.perf_counter() - started
+    invocations = _log_invocation(out, wall, len(records) - 1) if train else _invocations(out)
     table = aggregate(records)
     order = [*ALGORITHM_ORDER, "ppo", "classical"]
-    (out / "table2.md").write_text(markdown(table, settings, wall, order, records))
+    stem = "table2" if train else "table2-so-far"
+    (out / f"{stem}.md").write_text(markdown(table, settings, order, records, invocations))
     summary = {
         "settings": asdict(settings),
         "wall_s": wall,
+        "invocations": invocations,
         "window": "steady",
         "table": {a: {str(n): e for n, e in v.items()} for a, v in table.items()},
         "paper": {
@@ -214,8 +243,10 @@ def reproduce(
         },
         "runs": records,
     }
-    (out / "table2.json").write_text(json.dumps(summary, indent=1))
-    _plot_rewards(out, algorithms, settings)
+    summary["markdown"] = out / f"{stem}.md"
+    (out / f"{stem}.json").write_text(json.dumps(summary, indent=1, default=str))
+    if train:
+        _plot_rewards(out, algorithms, settings)
     return summary
 
 

@@ -146,7 +146,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     )  # fmt: skip
     algorithms = tuple(args.algo) if args.algo else repro.ALGORITHM_ORDER
     summary = repro.reproduce(settings, args.out, algorithms, train=not args.table_only)
-    print((Path(args.out) / "table2.md").read_text())
+    print(Path(summary["markdown"]).read_text())
     print(f"wall time {summary['wall_s'] / 60:.1f} min; files in {args.out}")
     return 0
 
