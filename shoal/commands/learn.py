@@ -147,7 +147,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     algorithms = tuple(args.algo) if args.algo else repro.ALGORITHM_ORDER
     summary = repro.reproduce(settings, args.out, algorithms, train=not args.table_only)
     print(Path(summary["markdown"]).read_text())
-    print(f"wall time {summary['wall_s'] / 60:.1f} min; files in {args.out}")
+    total = sum(i["wall_s"] for i in summary["invocations"])
+    print(f"wall time {summary['wall_s'] / 60:.1f} min ({total / 60:.1f} over every invocation); files in {args.out}")
     return 0
 
 
