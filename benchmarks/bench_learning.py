@@ -24,6 +24,8 @@ import time  # noqa: E402
 from datetime import date  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+import numpy as np  # noqa: E402
+
 from agents import load_policy  # noqa: E402
 from agents.evaluate import PROTOCOL_CASES, evaluate_protocol  # noqa: E402
 from simhub import ModelConfig  # noqa: E402
@@ -33,7 +35,8 @@ def policies(args) -> dict:
     """label -> policy: classical, every --policy file, every --ppo model."""
     out = {"classical": load_policy("classical")}
     for path in args.policy or []:
-        out[Path(path).parent.name if Path(path).name == "policy.npz" else Path(path).stem] = load_policy(path)
+        run = Path(path).parent  # a training's folder, e.g. runs/table2-recipe/c2vdn/seed0 -> c2vdn-seed0
+        out[f"{run.parent.name}-{run.name}" if Path(path).name == "policy.npz" else Path(path).stem] = load_policy(path)
     for k, path in enumerate(args.ppo or []):
         from agents.learn.ppo import PPOPolicy
 
@@ -59,6 +62,53 @@ def table(results: dict) -> str:
     return "\n".join(lines)
 
 
+def over_seeds(results: dict) -> dict:
+    """group -> case -> figures over its seeds: labels 'NAME-seedK' and 'ppo-K' are seeds of NAME and ppo."""
+    groups: dict[str, list[str]] = {}
+    for label in results:
+        name, _, tail = label.rpartition("-")
+        if name and (tail.startswith("seed") or tail.isdigit()):
+            groups.setdefault(name, []).append(label)
+    out = {}
+    for name, labels in groups.items():
+        out[name] = {}
+        for case, *_ in PROTOCOL_CASES:
+            rows = [next(r for r in results[label] if r["case"] == case) for label in labels]
+            entry = {"seeds": len(rows)}
+            for key in ("err_t", "err_f"):
+                means = np.array([r[key] for r in rows])
+                entry[key], entry[f"{key}_std"] = float(means.mean()), float(means.std())
+                entry[f"{key}_worst_seed_mean"] = float(means.max())
+                entry[f"{key}_worst"] = float(max(r[f"{key}_worst"] for r in rows))
+            for key in ("lost_episodes", "lost_fish_episodes", "collisions", "episodes"):
+                entry[key] = int(sum(r[key] for r in rows))
+            out[name][case] = entry
+    return out
+
+
+def seeds_table(groups: dict, results: dict) -> str:
+    """Markdown: per case, each group over its seeds against the classical controller on the same episodes."""
+    lines = [
+        "| case | policy | err_t mean +- std over seeds (worst seed, worst episode) | err_f mean +- std (worst seed, "
+        "worst episode) | lost episodes (err_t / any fish) | near-collisions |",
+        "|---|---|---:|---:|---:|---:|",
+    ]
+    for case, *_ in PROTOCOL_CASES:
+        c = next(r for r in results["classical"] if r["case"] == case)
+        lines.append(f"| {case} | classical | {c['err_t']:.2f} ({c['err_t_worst']:.1f}) | {c['err_f']:.2f} "
+                     f"({c['err_f_worst']:.1f}) | {c['lost_episodes']} / {c['lost_fish_episodes']} "
+                     f"of {c['episodes']} | {c['collisions']} |")  # fmt: skip
+        for name, cases in groups.items():
+            e = cases[case]
+            lines.append(
+                f"| {case} | {name} ({e['seeds']} seeds) | {e['err_t']:.2f} +- {e['err_t_std']:.2f} "
+                f"({e['err_t_worst_seed_mean']:.2f}, {e['err_t_worst']:.1f}) | {e['err_f']:.2f} +- "
+                f"{e['err_f_std']:.2f} ({e['err_f_worst_seed_mean']:.2f}, {e['err_f_worst']:.1f}) "
+                f"| {e['lost_episodes']} / {e['lost_fish_episodes']} of {e['episodes']} | {e['collisions']} |"
+            )
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--policy", action="append", help="a policy file (repeatable)")
@@ -79,10 +129,14 @@ def main() -> None:
           f"{args.episodes} episodes per case from seed {args.seed}; e_M {args.noise_direction}; "
           f"{time.perf_counter() - started:.0f} s\n")  # fmt: skip
     print(table(results))
+    groups = over_seeds(results)
+    if groups:
+        print("\nover seeds (the same episodes for every seed):\n")
+        print(seeds_table(groups, results))
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(json.dumps({"date": str(date.today()), "args": vars(args), "results": results},
-                                             indent=1))  # fmt: skip
+        record = {"date": str(date.today()), "args": vars(args), "results": results, "over_seeds": groups}
+        Path(args.out).write_text(json.dumps(record, indent=1))
 
 
 if __name__ == "__main__":
