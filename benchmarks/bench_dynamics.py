@@ -158,9 +158,11 @@ def plot(results: dict, out: Path) -> None:
         ax.set_yscale("log")
         ax.legend(fontsize=8)
         ax.grid(alpha=0.3, axis="y")
+    budget = results["episodes"]
+    budget = f"{budget} training episodes" if isinstance(budget, int) else f"training: {budget}"
     fig.suptitle(
-        f"C2VDN {'fine-tuned' if results['init'] else 'trained'} on three models, evaluated on the reference robot "
-        f"({results['episodes']} episodes; bars: mean over seeds, dots: seeds)"
+        f"C2VDN {'fine-tuned' if results['init'] else 'trained'} on {len(results['arms'])} models, evaluated on "
+        f"{results.get('robot', 'reference')}\n({budget}; bars: mean over seeds, dots: seeds)"
     )
     fig.tight_layout()
     fig.savefig(out, dpi=110)
