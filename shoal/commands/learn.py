@@ -148,7 +148,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     summary = repro.reproduce(settings, args.out, algorithms, train=not args.table_only)
     print(Path(summary["markdown"]).read_text())
     total = sum(i["wall_s"] for i in summary["invocations"])
-    print(f"wall time {summary['wall_s'] / 60:.1f} min ({total / 60:.1f} over every invocation); files in {args.out}")
+    ledger = f" ({total / 60:.1f} over every invocation)" if summary["invocations"] else ""
+    print(f"wall time {summary['wall_s'] / 60:.1f} min{ledger}; files in {args.out}")
     return 0
 
 
