@@ -39,6 +39,11 @@ _BUNCH_CHANNELS = (16, 17, 18)
 """A bunched start (training): whether, the sector's width, where it starts; first fish's lane, per environment."""
 
 
+def _slots_from_arcs(arcs: np.ndarray) -> np.ndarray:
+    """Slot angles (B, N) rad from the arcs between consecutive slots (B, N): the first slot at 0."""
+    return np.concatenate([np.zeros((len(arcs), 1)), np.cumsum(arcs[:, :-1], axis=-1)], axis=-1)
+
+
 def start_offsets(u_offset: np.ndarray, u_heading: np.ndarray, task: TaskConfig) -> tuple[np.ndarray, np.ndarray]:
     """The paper's start offsets from uniforms: d_i (cm) and alpha_i (rad) drawn from the task's ranges."""
     lo, hi = task.start_offset_range_cm
@@ -240,7 +245,7 @@ class Pool:
             )
         exponential = -np.log1p(-u)
         arcs = self.task.min_arc_rad + spare * exponential / exponential.sum(axis=-1, keepdims=True)
-        return np.concatenate([np.zeros((self.n_envs, 1)), np.cumsum(arcs[:, :-1], axis=-1)], axis=-1)
+        return _slots_from_arcs(arcs)
 
     def _pair_arcs(self, u: np.ndarray) -> None:
         """In a fraction of environments: N - 1 equal arcs a and one closing arc (a fish with two close
@@ -251,7 +256,7 @@ class Pool:
         arcs = np.repeat(a[:, None], n, axis=1)
         arcs[:, -1] = TWO_PI - (n - 1) * a
         arcs = np.take_along_axis(arcs, (np.arange(n)[None, :] + (u[:, 2:3] * n).astype(int)) % n, axis=1)
-        slots = np.concatenate([np.zeros((self.n_envs, 1)), np.cumsum(arcs[:, :-1], axis=-1)], axis=-1)
+        slots = _slots_from_arcs(arcs)
         chosen = u[:, 0] < self.task.pair_arcs_fraction
         self.slot_angles_rad = np.where(chosen[:, None], slots, self.slot_angles_rad)
 

@@ -195,5 +195,6 @@ def reward(obs: np.ndarray, tracking_weight: float = 1.0) -> np.ndarray:
     Each gap enters the team reward sum_i r_i twice (in r_i and in r_j): at w = 1 a fish that
     leaves the circle to ease its two gaps gains up to 4 cm of reward per cm it gives up (docs/learning.md).
     """
-    tracking = np.abs(obs[..., 2]) if tracking_weight == 1.0 else tracking_weight * np.abs(obs[..., 2])
-    return -tracking - np.abs(obs[..., 3] - obs[..., 9]) - np.abs(obs[..., 4] - obs[..., 10])
+    return (
+        -tracking_weight * np.abs(obs[..., 2]) - np.abs(obs[..., 3] - obs[..., 9]) - np.abs(obs[..., 4] - obs[..., 10])
+    )

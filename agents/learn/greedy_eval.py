@@ -14,14 +14,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agents.evaluate import PROTOCOL_CASES, evaluate
 from agents.policy_file import NumpyPolicy, PolicyWeights
 from simhub.config import ModelConfig
-from simhub.episode import Policy, run_episodes
+from simhub.episode import Policy
 
-SELECTION_CASES = (
-    (4, 80.0, "equal"), (10, 80.0, "equal"), (3, 70.0, "equilateral"), (3, 70.0, "isosceles_right"),
-    (3, 70.0, "right_30_60"), (30, 90.0, "equal"),
-)  # fmt: skip
+SELECTION_CASES = tuple((n_fish, radius_cm, slots) for _, n_fish, radius_cm, slots in PROTOCOL_CASES)
 """(fish, R_C cm, slots) of the evaluation during training: the evaluation protocol's shapes, on seeds of their own."""
 SELECTION_EPISODES = 6
 SELECTION_STEPS = 1000
@@ -52,17 +50,11 @@ class GreedyEvaluation:
 
     def row(self) -> dict:
         """Its columns in train.csv."""
-        out = {
-            "eval_score": round(self.score, 3),
-            "eval_err_t": round(self.err_t, 4),
-            "eval_err_f": round(self.err_f, 4),
-        }
-        out["eval_lost"] = self.lost
+        out = {"eval_score": round(self.score, 3), "eval_err_t": round(self.err_t, 4),
+               "eval_err_f": round(self.err_f, 4), "eval_lost": self.lost}  # fmt: skip
         for name, (t, f, lost) in self.cases.items():
-            out[f"eval_{name}_err_t"], out[f"eval_{name}_err_f"], out[f"eval_{name}_lost"] = (
-                round(t, 4),
-                round(f, 4),
-                lost,
+            out.update(
+                {f"eval_{name}_err_t": round(t, 4), f"eval_{name}_err_f": round(f, 4), f"eval_{name}_lost": lost}
             )
         return out
 
@@ -77,12 +69,8 @@ def evaluate_policy(
     """`policy` on the selection cases, episodes seeded seed, seed + 1, ..."""
     cases, score = {}, 0.0
     for n_fish, radius_cm, slots in SELECTION_CASES:
-        results = run_episodes(policy, n_fish, steps, episodes=episodes, seed=seed, radius_cm=radius_cm, slots=slots,
-                               model=model)  # fmt: skip
-        rows = [r.rows()[1] for r in results]
-        err_t = float(np.mean([r["err_t"] for r in rows]))
-        err_f = float(np.mean([r["err_f"] for r in rows]))
-        lost = sum(r.lost_fish() > 0 for r in results)
+        steady = evaluate(policy, "", [n_fish], radius_cm, episodes, seed, steps, model=model, slots=slots)[1]
+        err_t, err_f, lost = steady["err_t"], steady["err_f"], steady["lost_fish_episodes"]
         cases[f"{n_fish}f" if slots == "equal" else f"{n_fish}f_{slots}"] = (err_t, err_f, lost)
         score += err_t + err_f + LOST_PENALTY_CM2 * lost
     return GreedyEvaluation(cases, score)
