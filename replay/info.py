@@ -1,16 +1,24 @@
-"""`shoal replay info`: what a recording holds: duration, channels, fish, seed, mode, formations, error ROWs."""
+"""`shoal replay info`: what a recording holds (duration, channels, fish, seed, mode, formations, error ROWs) and
+what in it is abnormal (the worst fish, errors against the classical controller on the same seed, late steps,
+watchdog stops, refused messages), with the policy stream each fish used."""
 
 from __future__ import annotations
 
+import json
 import re
 
 from replay.recording import Recording, read_recording, segment_episode, segments
+from simhub.errors import ShoalError
+from simhub.metrics import LOST_CM2
 
 _FISH_TOPIC = re.compile(r"/fish/(\d+)/")
+REFERENCE_FACTOR = 1.5
+"""A steady error above this multiple of the classical controller's on the same run is called abnormal."""
 
 
-def info(path, recording: Recording | None = None) -> dict:
-    """The summary of a recording as a JSON-ready dict."""
+def info(path, recording: Recording | None = None, reference: bool = True) -> dict:
+    """The summary of a recording as a JSON-ready dict; `reference`: re-run a lockstep run with the classical
+    controller on every fish for the reference figure."""
     rec = recording or read_recording(path)
     entries = rec.entries
     counts = rec.channel_counts()
@@ -41,7 +49,101 @@ def info(path, recording: Recording | None = None) -> dict:
         "formations": formations,
         "results": results,
         "results_from_step": parts[-1][0]["step"] if results else None,
+        **health(rec, states, run, reference and bool(results)),
     }
+
+
+def health(rec: Recording, states: list[dict], run: dict, reference: bool) -> dict:
+    """{"worst_fish", "reference", "late", "watchdog_stops", "rejected", "streams", "abnormal": [sentences]}."""
+    from replay.errors import fish_rows, last_segment
+
+    out: dict = {"worst_fish": None, "reference": None, "abnormal": []}
+    late = [(s["step"], f) for s in states for f in s.get("late", [])]
+    actions = rec.of_type("shoal.FishAction")
+    watchdog = sum(1 for a in actions if a.get("source") == "watchdog")
+    statuses = rec.of_type("shoal.HubStatus")
+    rejected = statuses[-1].get("rejected", {}) if statuses else {}
+    if not rejected and "rejected" in rec.metadata.get("shoal.hub", {}):
+        rejected = json.loads(rec.metadata["shoal.hub"]["rejected"])
+    fish = sorted({f for s in states for f in s["fish"]})
+    out.update(
+        late={"fish_steps": len(late), "steps": len({k for k, _ in late}), "first": list(late[0]) if late else None},
+        watchdog_stops=watchdog,
+        rejected=rejected,
+        streams=policy_streams(run.get("policy"), fish),
+    )
+    notes = out["abnormal"]
+    try:
+        part = last_segment(states, rec.path) if states else None
+    except ShoalError:
+        part = None
+    if part is not None:
+        seed = int(run.get("seed") or 0)
+        swarm, rows = fish_rows(part, "steady", seed)
+        worst = max(rows, key=lambda r: r["err_t"])
+        others = [r["err_t_rms"] for r in rows if r is not worst]
+        out["worst_fish"] = {k: worst[k] for k in ("id", "err_t_rms", "err_f_rms", "worst_d_cm", "worst_t_s")}
+        ref, ref_rows = None, {}
+        if reference and states[0].get("mode") == "lockstep":
+            ref, ref_rows = _reference(rec, seed)
+            out["reference"] = ref
+        if worst["err_t"] > LOST_CM2 and ref_rows.get(worst["id"], {"err_t": 0.0})["err_t"] <= LOST_CM2:
+            kept = ref_rows[worst["id"]]["err_t_rms"] if ref_rows else None
+            also = "" if kept is None else f"; the classical controller keeps it at {kept:.1f} cm"
+            notes.append(
+                f"fish {worst['id']} is off the circle: steady err_t_rms {worst['err_t_rms']:.1f} cm "
+                f"(others at most {max(others, default=0.0):.1f} cm), worst d_i {worst['worst_d_cm']:+.1f} cm "
+                f"at {worst['worst_t_s']:.1f} s, beyond R_E for {worst['beyond_r_e_steps']} steps{also}"
+            )
+        if ref is not None:
+            for name in ("err_t", "err_f"):
+                if swarm[name] > REFERENCE_FACTOR * ref[name] and swarm[name] > 1.0:
+                    notes.append(
+                        f"steady {name} {swarm[name]:.2f} cm^2 is {swarm[name] / ref[name]:.1f}x the classical "
+                        f"controller's {ref[name]:.2f} on the same seed and membership"
+                    )
+            if swarm["collisions"] > ref["collisions"]:
+                notes.append(
+                    f"{swarm['collisions']} near-collisions in the steady window, the classical controller "
+                    f"{ref['collisions']}"
+                )
+    if late:
+        notes.append(f"{len(late)} late (step, fish) pairs: the safe stop applied instead, first at step {late[0][0]}")
+    if watchdog:
+        notes.append(f"{watchdog} watchdog stops (a controller saw no observation for its watchdog period)")
+    if rejected:
+        notes.append("refused messages: " + ", ".join(f"{n} {why}" for why, n in sorted(rejected.items())))
+    return out
+
+
+def _reference(rec: Recording, seed: int) -> tuple[dict, dict[int, dict]]:
+    """The steady ROW of the run re-run with the classical controller on every fish, and its rows by fish id."""
+    from replay.errors import fish_rows, last_segment
+    from replay.whatif import rerun
+
+    states = rerun(rec, {}, base="classical")
+    row, rows = fish_rows(last_segment(states, rec.path), "steady", seed)
+    keys = ("err_t", "err_f", "err_t_rms", "err_f_rms", "collisions")
+    return {"policy": "classical", **{k: row[k] for k in keys}}, {r["id"]: r for r in rows}
+
+
+def policy_streams(policy: str | None, fish: list[int]) -> dict[str, str]:
+    """Which stream of the policy each fish's controller used ('stream 1 of 3', 'mean of 3 streams', ...)."""
+    if policy is None:
+        return {str(f): "unknown (no policy recorded)" for f in fish}
+    from agents.policy_file import NumpyPolicy
+    from agents.registry import load_policy
+
+    try:
+        loaded = load_policy(policy)
+    except ShoalError:
+        return {str(f): f"unknown (policy {policy!r} is not found here)" for f in fish}
+    if not isinstance(loaded, NumpyPolicy):
+        return {str(f): f"{policy} (one rule, no streams)" for f in fish}
+    n = loaded.weights.n_streams
+    if loaded.stream_rule == "mean":
+        return {str(f): f"mean of {n} streams" for f in fish}
+    return {str(f): f"stream {f % n} of {n}" for f in fish}
 
 
 def format_info(summary: dict) -> str:
@@ -68,4 +170,33 @@ def format_info(summary: dict) -> str:
                 f"  {r['window']:<7} err_t {r['err_t']:.3f}  err_f {r['err_f']:.3f}  "
                 f"err_t_rms {r['err_t_rms']:.3f}  err_f_rms {r['err_f_rms']:.3f}  collisions {r['collisions']}"
             )
+    lines += _format_health(summary)
     return "\n".join(lines)
+
+
+def _format_health(summary: dict) -> list[str]:
+    lines = []
+    ref = summary.get("reference")
+    if ref:
+        lines.append(
+            f"  reference: classical on every fish, same seed, steady err_t {ref['err_t']:.3f}  "
+            f"err_f {ref['err_f']:.3f}  collisions {ref['collisions']}"
+        )
+    worst = summary.get("worst_fish")
+    if worst:
+        lines.append(
+            f"worst fish {worst['id']}: steady err_t_rms {worst['err_t_rms']:.2f} cm, "
+            f"err_f_rms {worst['err_f_rms']:.2f} cm, "
+            f"worst d_i {worst['worst_d_cm']:+.1f} cm at {worst['worst_t_s']:.1f} s"
+        )
+    streams = summary.get("streams") or {}
+    if streams:
+        lines.append("policy streams: " + ", ".join(f"fish {f}: {s}" for f, s in streams.items()))
+    late = summary.get("late") or {}
+    lines.append(
+        f"late (step, fish) pairs {late.get('fish_steps', 0)}, watchdog stops {summary.get('watchdog_stops', 0)}, "
+        f"refused messages {sum((summary.get('rejected') or {}).values())}"
+    )
+    notes = summary.get("abnormal") or []
+    lines += ["abnormal:", *(f"  - {n}" for n in notes)] if notes else ["abnormal: nothing found"]
+    return lines

@@ -225,6 +225,13 @@ def test_a_lockstep_run_with_a_join_and_a_formation_change_verifies(swarm, tmp_p
     verdict = verify(path)
     assert verdict.ok, verdict.first_divergence
     assert verdict.checked["states"] == 401
+    from replay.whatif import rerun  # whatif re-runs the join and the formation change as the hub did
+
+    rec = read_recording(path)
+    again = rerun(rec, {})
+    assert [(s["fish"], s["xy_cm"], s["formation"]) for s in again] == [
+        (s["fish"], s["xy_cm"], s["formation"]) for s in rec.of_type("shoal.SwarmState")
+    ]
 
 
 def test_a_killed_recorder_loses_at_most_about_a_second(swarm, tmp_path):
