@@ -81,20 +81,14 @@ def health(rec: Recording, states: list[dict], run: dict, reference: bool) -> di
         seed = int(run.get("seed") or 0)
         swarm, rows = fish_rows(part, "steady", seed)
         worst = max(rows, key=lambda r: r["err_t"])
-        others = [r["err_t_rms"] for r in rows if r is not worst]
         out["worst_fish"] = {k: worst[k] for k in ("id", "err_t_rms", "err_f_rms", "worst_d_cm", "worst_t_s")}
         ref, ref_rows = None, {}
         if reference and states[0].get("mode") == "lockstep":
             ref, ref_rows = _reference(rec, seed)
             out["reference"] = ref
-        if worst["err_t"] > LOST_CM2 and ref_rows.get(worst["id"], {"err_t": 0.0})["err_t"] <= LOST_CM2:
-            kept = ref_rows[worst["id"]]["err_t_rms"] if ref_rows else None
-            also = "" if kept is None else f"; the classical controller keeps it at {kept:.1f} cm"
-            notes.append(
-                f"fish {worst['id']} is off the circle: steady err_t_rms {worst['err_t_rms']:.1f} cm "
-                f"(others at most {max(others, default=0.0):.1f} cm), worst d_i {worst['worst_d_cm']:+.1f} cm "
-                f"at {worst['worst_t_s']:.1f} s, beyond R_E for {worst['beyond_r_e_steps']} steps{also}"
-            )
+        off = [r for r in rows if r["err_t"] > LOST_CM2]
+        if off:
+            notes.append(_off_circle_note(off, rows, {} if run.get("policy") == "classical" else ref_rows))
         if ref is not None:
             for name in ("err_t", "err_f"):
                 if swarm[name] > REFERENCE_FACTOR * ref[name] and swarm[name] > 1.0:
@@ -114,6 +108,34 @@ def health(rec: Recording, states: list[dict], run: dict, reference: bool) -> di
     if rejected:
         notes.append("refused messages: " + ", ".join(f"{n} {why}" for why, n in sorted(rejected.items())))
     return out
+
+
+def _off_circle_note(off: list[dict], rows: list[dict], ref_rows: dict[int, dict]) -> str:
+    """One sentence on the fish whose steady err_t is above LOST_CM2: which, how far, which side, the reference's."""
+    ids = ", ".join(str(r["id"]) for r in off)
+    rms = [r["err_t_rms"] for r in off]
+    side = (
+        "outside"
+        if all(r["worst_d_cm"] < 0 for r in off)
+        else "inside"
+        if all(r["worst_d_cm"] > 0 for r in off)
+        else ""
+    )
+    spread = f"{min(rms):.1f}" if len(off) == 1 else f"{min(rms):.1f}-{max(rms):.1f}"
+    verb = "is" if len(off) == 1 else "are"
+    text = f"fish {ids} {verb} off the circle in the steady window: err_t_rms {spread} cm"
+    text += f" (threshold {LOST_CM2**0.5:.0f} cm)"
+    if side:
+        text += f", {side}"
+    if len(off) < len(rows):
+        text += f"; the others at most {max(r['err_t_rms'] for r in rows if r not in off):.1f} cm"
+    if ref_rows:
+        text += (
+            "; the classical controller on the same run: "
+            + ", ".join(f"{ref_rows[r['id']]['err_t_rms']:.1f}" for r in off)
+            + " cm"
+        )
+    return text
 
 
 def _reference(rec: Recording, seed: int) -> tuple[dict, dict[int, dict]]:
@@ -190,7 +212,9 @@ def _format_health(summary: dict) -> list[str]:
             f"worst d_i {worst['worst_d_cm']:+.1f} cm at {worst['worst_t_s']:.1f} s"
         )
     streams = summary.get("streams") or {}
-    if streams:
+    if len(set(streams.values())) == 1:
+        lines.append(f"policy streams: {next(iter(streams.values()))} for every fish")
+    elif streams:
         lines.append("policy streams: " + ", ".join(f"fish {f}: {s}" for f, s in streams.items()))
     late = summary.get("late") or {}
     lines.append(

@@ -157,7 +157,7 @@ def test_a_classical_recording_is_its_own_reference_and_the_shipped_policy_names
     assert {k: steady[k] for k in ("err_t", "err_f", "collisions")} == {
         k: summary["reference"][k] for k in ("err_t", "err_f", "collisions")
     }
-    assert summary["abnormal"] == []
+    assert not any("classical" in note for note in summary["abnormal"])  # it is its own reference
     streams = info(DEFAULT, reference=False)["streams"]
     assert set(streams) == {"0", "1", "2", "3"} and all("stream" in s for s in streams.values())
 
