@@ -12,6 +12,8 @@ from simhub.errors import ShoalError
 from simhub.metrics import LOST_CM2
 
 _FISH_TOPIC = re.compile(r"/fish/(\d+)/")
+SCENE_TYPE = "foxglove.SceneUpdate"
+"""The schema name of the scene channel Foxglove draws."""
 REFERENCE_FACTOR = 1.5
 """A steady error above this multiple of the classical controller's on the same run is called abnormal."""
 
@@ -49,8 +51,21 @@ def info(path, recording: Recording | None = None, reference: bool = True) -> di
         "formations": formations,
         "results": results,
         "results_from_step": parts[-1][0]["step"] if results else None,
+        "scene": next(({"topic": t, "messages": n} for (t, k), n in counts.items() if k == SCENE_TYPE), None),
+        "verify": _last_verify(rec.path),
         **health(rec, states, run, reference and bool(results)),
     }
+
+
+def _last_verify(path) -> dict | None:
+    """The verdict `shoal replay verify` stored beside the file, if any: verdict, when, checks, unchanged since."""
+    from replay.verify import stored_verdict
+
+    stored = stored_verdict(path)
+    if stored is None:
+        return None
+    keys = ("verdict", "verified_at", "checked", "skipped", "first_divergence", "current")
+    return {k: stored.get(k) for k in keys}
 
 
 def health(rec: Recording, states: list[dict], run: dict, reference: bool) -> dict:
@@ -192,6 +207,18 @@ def format_info(summary: dict) -> str:
                 f"  {r['window']:<7} err_t {r['err_t']:.3f}  err_f {r['err_f']:.3f}  "
                 f"err_t_rms {r['err_t_rms']:.3f}  err_f_rms {r['err_f_rms']:.3f}  collisions {r['collisions']}"
             )
+    scene = summary.get("scene")
+    lines.append(
+        f"Foxglove scene: {scene['topic']} ({scene['messages']} messages; open the file in Foxglove)"
+        if scene
+        else "Foxglove scene: none recorded"
+    )
+    last = summary.get("verify")
+    if last:
+        since = "file unchanged since" if last["current"] else "the file CHANGED since: verify again"
+        lines.append(f"last verify: {last['verdict'].upper()} at {last['verified_at']} ({since})")
+    else:
+        lines.append("last verify: none stored beside the file (shoal replay verify FILE)")
     lines += _format_health(summary)
     return "\n".join(lines)
 

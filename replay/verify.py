@@ -2,37 +2,73 @@
 
 (a) Controllers: each fish's recorded observations go, in recorded order, through a fresh
     `FishController` with the run's policy; every action it answered must be the recorded one.
-(b) Simulator: the hub's own `simhub.swarm.SwarmSim` is driven with the recorded seed, membership,
+(b) Link: the action the hub applied to each fish (`SwarmState.action`) must be the one the fish
+    published. Lockstep: the fish's action for that step, or the safe stop with the fish listed
+    late. Realtime: one of the fish's actions for a step no more than `stale_steps` before it
+    (the newest usable one, as far as receive order in the file can tell), or the safe stop
+    when it had none (listed late) or its watchdog stopped it.
+(c) Simulator: the hub's own `simhub.swarm.SwarmSim` is driven with the recorded seed, membership,
     formations and applied actions; every recorded state (poses) and every recorded
-    observation (values and neighbours) must be reproduced exactly.
+    observation (values and neighbours) must be reproduced exactly (lockstep runs only).
 
-The first divergence is reported as {check, step, fish, field, recorded, replayed}.
+The first divergence is reported as {check, step, fish, field, recorded, replayed}. The verdict is
+'ok' only if every check ran and none diverged; 'partial' if none diverged but a check could not
+run (each skipped check is listed with why); 'diverged' otherwise. Exit codes: 0 ok, 1 diverged,
+3 partial (2 is bad input, as for every command).
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from replay.recording import Recording, read_recording
+from simhub.actions import STOP
 from simhub.errors import ShoalError
 from simhub.observation import OBS_LAYOUT_VERSION
+
+CHECKS = ("controllers", "link", "simulator")
+"""Every check a full verify runs, in order."""
+EXIT_CODES = {"ok": 0, "diverged": 1, "partial": 3}
+"""`shoal replay verify`'s exit code per verdict (2 is bad input)."""
+DEFAULT_STALE_STEPS = 5
+"""The hub's default `--stale-steps`, assumed for a realtime recording that does not name its own."""
 
 
 @dataclass
 class Verdict:
     """The outcome of a verify run."""
 
-    checked: dict = field(default_factory=lambda: {"actions": 0, "states": 0, "observations": 0})
+    checked: dict = field(default_factory=lambda: {"actions": 0, "links": 0, "states": 0, "observations": 0})
     first_divergence: dict | None = None
     notes: list[str] = field(default_factory=list)
+    skipped: list[dict] = field(default_factory=list)
+    """Checks that could not run: {"check", "why"}."""
     wall_s: float = 0.0
 
     @property
+    def verdict(self) -> str:
+        """'diverged' at a divergence, else 'partial' if a check was skipped, else 'ok'."""
+        if self.first_divergence is not None:
+            return "diverged"
+        return "partial" if self.skipped else "ok"
+
+    @property
     def ok(self) -> bool:
-        """No divergence found."""
-        return self.first_divergence is None
+        """Every check ran and none diverged."""
+        return self.verdict == "ok"
+
+    @property
+    def exit_code(self) -> int:
+        """0 ok, 1 diverged, 3 partial."""
+        return EXIT_CODES[self.verdict]
+
+    def skip(self, check: str, why: str) -> None:
+        """Record that `check` did not run, and why."""
+        self.skipped.append({"check": check, "why": why})
 
     def diverge(self, **where) -> None:
         """Remember a divergence if it is the first."""
@@ -42,17 +78,20 @@ class Verdict:
     def format(self) -> str:
         """The verdict as text: OK or DIVERGED, what was checked, notes, and the first divergence."""
         checked = ", ".join(f"{n} {k}" for k, n in self.checked.items())
-        lines = [f"{'OK' if self.ok else 'DIVERGED'}: checked {checked} in {self.wall_s:.2f} s"]
+        lines = [f"{self.verdict.upper()}: checked {checked} in {self.wall_s:.2f} s"]
+        lines += [f"skipped {s['check']}: {s['why']}" for s in self.skipped]
         lines += [f"note: {note}" for note in self.notes]
-        if not self.ok:
+        if self.first_divergence is not None:
             lines.append(f"first divergence: {json.dumps(self.first_divergence)}")
         return "\n".join(lines)
 
     def to_dict(self) -> dict:
-        """{"ok", "checked", "first_divergence", "notes", "wall_s"}."""
+        """{"verdict", "ok", "checked", "skipped", "first_divergence", "notes", "wall_s"}."""
         return {
+            "verdict": self.verdict,
             "ok": self.ok,
             "checked": self.checked,
+            "skipped": self.skipped,
             "first_divergence": self.first_divergence,
             "notes": self.notes,
             "wall_s": self.wall_s,
@@ -73,19 +112,58 @@ def verify(path, policy: str | None = None, recording: Recording | None = None) 
         )
     info = rec.run_info()
     policy = policy or info.get("policy")
-    if policy:
+    if not observations:
+        verdict.skip("controllers", "no observations recorded")
+    elif policy:
         _verify_controllers(rec, observations, policy, verdict)
     else:
-        verdict.notes.append("no policy in the recording's metadata and none given (--policy): controllers not checked")
+        verdict.skip("controllers", "no policy in the recording's metadata: name it with --policy")
     states = rec.of_type("shoal.SwarmState")
     if not states:
-        verdict.notes.append("no swarm states recorded: simulator not checked")
-    elif states[0].get("mode") != "lockstep":
-        verdict.notes.append("a realtime run depends on timing: simulator not checked (record a lockstep run)")
+        verdict.skip("link", "no swarm states recorded (was the hub recorded?)")
+        verdict.skip("simulator", "no swarm states recorded (was the hub recorded?)")
     else:
-        _verify_simulator(states, observations, info, verdict)
+        _verify_link(rec, states, info, verdict)
+        if states[0].get("mode") != "lockstep":
+            verdict.skip("simulator", "a realtime run depends on timing (record a lockstep run to check it)")
+        else:
+            _verify_simulator(states, observations, info, verdict)
     verdict.wall_s = time.perf_counter() - t0
     return verdict
+
+
+def _verify_link(rec: Recording, states: list[dict], info: dict, verdict: Verdict) -> None:
+    """Each applied action against the actions its fish published (module docstring, (b))."""
+    published: dict[int, dict[int, list[int]]] = {}
+    for a in rec.of_type("shoal.FishAction"):
+        if a.get("source") == "watchdog":
+            published.setdefault(a["fish"], {}).setdefault(a["step"], []).append(STOP)
+        else:
+            published.setdefault(a["fish"], {}).setdefault(a["step"], []).append(a["action"])
+    if not published:
+        verdict.skip("link", "no fish actions recorded")
+        return
+    lockstep = states[0].get("mode") == "lockstep"
+    stale = int(info.get("stale_steps") or DEFAULT_STALE_STEPS)
+    if not lockstep and info.get("stale_steps") is None:
+        verdict.notes.append(f"link: the recording does not name the hub's --stale-steps; assumed {stale}")
+    for state in states:
+        if state["action"] is None:
+            continue
+        k, late = state["step"], set(state.get("late", []))
+        for fish, applied in zip(state["fish"], state["action"], strict=True):
+            sent = published.get(fish, {})
+            if fish in late:
+                expected: set[int] = {STOP}
+            elif lockstep:
+                expected = set(sent.get(k, [])[:1])  # the hub files the first action for the step, refuses the rest
+            else:
+                expected = {a for step in range(k - stale, k + 1) for a in sent.get(step, [])}
+            if applied not in expected:
+                verdict.diverge(check="link", step=k, fish=fish, field="action", recorded=applied,
+                                replayed=sorted(expected) if expected else "nothing published")  # fmt: skip
+                return
+            verdict.checked["links"] += 1
 
 
 def _verify_controllers(rec: Recording, observations: list[dict], policy_name: str, verdict: Verdict) -> None:
@@ -184,3 +262,36 @@ def _observations_agree(sim, recorded_obs: dict[int, dict], verdict: Verdict) ->
                 return False
         verdict.checked["observations"] += 1
     return True
+
+
+def verdict_path(path) -> Path:
+    """Where a recording's last verdict is stored: beside it, FILE.verify.json."""
+    path = Path(path)
+    return path.with_name(path.name + ".verify.json")
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def store_verdict(path, verdict: Verdict) -> Path | None:
+    """Write the verdict beside the recording with the file's digest; None if the folder is not writable."""
+    path = Path(path)
+    record = {"verified_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "sha256": _digest(path), **verdict.to_dict()}
+    try:
+        verdict_path(path).write_text(json.dumps(record, indent=1) + "\n")
+    except OSError:
+        return None
+    return verdict_path(path)
+
+
+def stored_verdict(path) -> dict | None:
+    """The stored verdict of a recording, with "current": whether the file is unchanged since; None if none."""
+    stored = verdict_path(path)
+    try:
+        record = json.loads(stored.read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(record, dict) or "verdict" not in record:
+        return None
+    return {**record, "current": record.get("sha256") == _digest(Path(path))}
