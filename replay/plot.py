@@ -1,4 +1,5 @@
-"""`shoal replay plot`: a recording's trajectories, circles and slots, and its formation errors over time (PNG, GIF)."""
+"""`shoal replay plot`: which fish, when: a recording's trails, circles and slots, its errors over time (the swarm's
+RMS or one line per fish) with the steady window and every change marked, the pool at one time, an animation."""
 
 from __future__ import annotations
 
@@ -8,10 +9,16 @@ import numpy as np
 
 from replay.recording import Recording, read_recording, segment_episode, segments
 from simhub.actions import STEP_HZ
-from simhub.config import ModelConfig
+from simhub.config import ModelConfig, TaskConfig
 from simhub.errors import ShoalError
+from simhub.plot import figure_format, save_figure, shade_steady_window
 
 GIF_FRAMES = 120
+"""Most frames an animation gets, evenly spaced over the recording."""
+GIF_FPS = 12
+BODY_CM = TaskConfig().body_width_cm
+"""A fish is drawn as an arrow one body width long along its heading, centred on its pose (as in the Foxglove scene)."""
+CHANGE_LABEL = "membership or formation changed"
 
 
 def _pool(ax, model: ModelConfig) -> None:
@@ -25,112 +32,234 @@ def _pool(ax, model: ModelConfig) -> None:
     ax.set_ylabel("y (cm)")
 
 
-def _circle(ax, formation: dict, style: str, label: str | None) -> None:
-    angle = np.linspace(0, 2 * np.pi, 241)
+def _circle_xy(formation: dict, points: int = 241) -> tuple[np.ndarray, np.ndarray]:
+    angle = np.linspace(0, 2 * np.pi, points)
     cx, cy = formation["centre_cm"]
     r = formation["radius_cm"]
-    ax.plot(cx + r * np.cos(angle), cy + r * np.sin(angle), style, lw=1, label=label)
+    return cx + r * np.cos(angle), cy + r * np.sin(angle)
 
 
-def plot_recording(path, out: str | Path, gif: str | Path | None = None, recording: Recording | None = None) -> dict:
-    """Write the PNG (and the GIF); returns {"png", "gif", "states", "segments"}."""
+def fish_colours(states: list[dict]) -> dict:
+    """One colour per fish id (tab10 by rank of the id), the same for its trail, arrow and error line."""
+    import matplotlib.pyplot as plt
+
+    ids = sorted({f for s in states for f in s["fish"]})
+    return {f: plt.cm.tab10(i % 10) for i, f in enumerate(ids)}
+
+
+def draw_fish(ax, state: dict, colour: dict) -> list:
+    """Every fish of `state` as a body-long arrow along its heading with its id beside it; returns the artists."""
+    artists = []
+    for f, (x, y), h in zip(state["fish"], state["xy_cm"], state["heading_rad"], strict=True):
+        dx, dy = BODY_CM * np.cos(h), BODY_CM * np.sin(h)
+        artists.append(
+            ax.arrow(x - dx / 2, y - dy / 2, dx, dy, width=1.5, head_width=4.0, head_length=4.0,
+                     length_includes_head=True, color=colour[f], zorder=5)
+        )  # fmt: skip
+        artists.append(
+            ax.annotate(str(f), (x, y), xytext=(5, 5), textcoords="offset points", color=colour[f], fontsize=9,
+                        fontweight="bold", zorder=6)
+        )  # fmt: skip
+    return artists
+
+
+def _slots(ax, state: dict, colour: dict) -> None:
+    """The slots of the formation in force at `state`, turned to its first fish's angular position."""
+    f = state["formation"]
+    cx, cy = f["centre_cm"]
+    slots = np.asarray(f["slots_rad"])
+    rel = np.asarray(state["xy_cm"][0]) - np.array([cx, cy])
+    turn = np.arctan2(rel[1], rel[0]) - slots[0]
+    x = cx + f["radius_cm"] * np.cos(slots + turn)
+    y = cy + f["radius_cm"] * np.sin(slots + turn)
+    edges = [colour[i] for i in state["fish"]]
+    ax.scatter(x, y, s=90, facecolors="none", edgecolors=edges, lw=1.5, label="slots")
+
+
+def _change(before: dict, after: dict) -> str:
+    """What changed between two consecutive states of different segments, in a few characters ('+3', 'R_C 65')."""
+    joined = sorted(set(after["fish"]) - set(before["fish"]))
+    left = sorted(set(before["fish"]) - set(after["fish"]))
+    words = [f"+{f}" for f in joined] + [f"-{f}" for f in left]
+    fa, fb = after["formation"], before["formation"]
+    if (fa["centre_cm"], fa["radius_cm"], fa["name"]) != (fb["centre_cm"], fb["radius_cm"], fb["name"]):
+        words.append(f"{fa['name']} R_C {fa['radius_cm']:g}")
+    elif not words:
+        words.append("slots")
+    return " ".join(words)
+
+
+def frame_index(states: list[dict], at_s: float | None) -> int:
+    """The index of the state nearest `at_s` seconds into the run (step / 25 Hz), or of the last one if None."""
+    if at_s is None:
+        return len(states) - 1
+    t = np.array([s["step"] for s in states]) / STEP_HZ
+    half_step = 0.5 / STEP_HZ
+    if not t[0] - half_step <= at_s <= t[-1] + half_step:
+        raise ShoalError(f"--at {at_s:g} s is outside the recording: its states run from {t[0]:g} to {t[-1]:g} s")
+    return int(np.argmin(np.abs(t - at_s)))
+
+
+def _trails(ax, states: list[dict], colour: dict, shown: int) -> None:
+    """Each fish's trail up to the state shown (after it, faint); a gap where the fish was not in the pool."""
+    ids = list(colour)
+    column = {f: i for i, f in enumerate(ids)}
+    xy = np.full((len(states), len(ids), 2), np.nan)
+    for n, s in enumerate(states):
+        xy[n, [column[f] for f in s["fish"]]] = s["xy_cm"]
+    for f, i in column.items():
+        ax.plot(xy[: shown + 1, i, 0], xy[: shown + 1, i, 1], color=colour[f], lw=0.8, alpha=0.8)
+        if shown < len(states) - 1:
+            ax.plot(xy[shown:, i, 0], xy[shown:, i, 1], color=colour[f], lw=0.6, alpha=0.15)
+
+
+def _errors(ax, parts: list[list[dict]], seed: int, colour: dict, per_fish: bool) -> None:
+    """Errors over time segment by segment, each change a dotted line, the last segment's steady window shaded."""
+    labelled: set[str] = set()
+
+    def once(label: str) -> str | None:
+        if label in labelled:
+            return None
+        labelled.add(label)
+        return label
+
+    for i, part in enumerate(parts):
+        t = np.array([s["step"] for s in part]) / STEP_HZ
+        if i > 0:
+            ax.axvline(t[0], color="0.3", lw=1.0, ls=":", label=once(CHANGE_LABEL))
+            ax.text(t[0], 0.98, _change(parts[i - 1][-1], part[0]) + " ", transform=ax.get_xaxis_transform(),
+                    rotation=90, ha="right", va="top", fontsize=7, color="0.3")  # fmt: skip
+        if len(part) < 2:
+            continue
+        episode = segment_episode(part, seed)
+        tracking_cm = np.sqrt(episode.tracking_sq_cm2)
+        if per_fish:
+            for j, f in enumerate(part[0]["fish"]):
+                ax.plot(t, tracking_cm[:, j], color=colour[f], lw=1.0, label=once(f"fish {f}"))
+        ax.plot(t, np.sqrt(episode.tracking_sq_cm2.mean(axis=1)), color="k" if per_fish else "C0",
+                lw=1.4 if per_fish else 1.5, label=once("tracking |d_i0 - R_C| (RMS over fish)"))  # fmt: skip
+        ax.plot(t, np.sqrt(episode.formation_sq_cm2.mean(axis=1) / 2), color="0.5" if per_fish else "C1",
+                ls="--" if per_fish else "-", label=once("formation |d_ij - d_hat_ij| (RMS)"))  # fmt: skip
+    last = parts[-1]
+    shade_steady_window(ax, np.array([s["step"] for s in last]) / STEP_HZ)
+
+
+def _states(rec: Recording) -> list[dict]:
+    states = rec.of_type("shoal.SwarmState")
+    if len(states) < 2:
+        raise ShoalError(f"{rec.path} has {len(states)} swarm states: nothing to plot (was the hub recorded?)")
+    return states
+
+
+def plot_figure(rec: Recording, per_fish: bool = False, at_s: float | None = None, states: list[dict] | None = None):
+    """A recording's figure (the pool at its last state or nearest `at_s`, errors over time) and the step shown."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rec = recording or read_recording(path)
-    states = rec.of_type("shoal.SwarmState")
-    if len(states) < 2:
-        raise ShoalError(f"{rec.path} has {len(states)} swarm states: nothing to plot (was the hub recorded?)")
+    states = states or _states(rec)
     model = ModelConfig()
-    seed = int(rec.run_info().get("seed") or 0)
+    info = rec.run_info()
+    seed = int(info.get("seed") or 0)
     parts = segments(states)
-    ids = sorted({f for s in states for f in s["fish"]})
-    colour = {f: plt.cm.tab10(i % 10) for i, f in enumerate(ids)}
+    colour = fish_colours(states)
+    k = frame_index(states, at_s)
+    shown = states[k]
+    t_shown = shown["step"] / STEP_HZ
 
     fig, (ax_pool, ax_err) = plt.subplots(1, 2, figsize=(13, 5), gridspec_kw={"width_ratios": [1.25, 1]})
     _pool(ax_pool, model)
-    seen_formations: list[dict] = []
-    for part in parts:
+    earlier, first = [], 0
+    for part in parts:  # the formations in force before the state shown, each once
         f = part[0]["formation"]
-        if f not in seen_formations:
-            seen_formations.append(f)
-    for f in seen_formations[:-1]:
-        _circle(ax_pool, f, "0.6", None)
-    last = seen_formations[-1]
-    _circle(ax_pool, last, "k--", f"target circle R_C = {last['radius_cm']:.1f} cm")
-    tracks: dict[int, list] = {f: [] for f in ids}
-    for s in states:
-        for f, xy in zip(s["fish"], s["xy_cm"], strict=True):
-            tracks[f].append(xy)
-    for f, xy in tracks.items():
-        xy = np.asarray(xy)
-        ax_pool.plot(xy[:, 0], xy[:, 1], color=colour[f], lw=0.8, alpha=0.8)
-    end = states[-1]
-    for f, (x, y), h in zip(end["fish"], end["xy_cm"], end["heading_rad"], strict=True):
-        ax_pool.annotate("", xy=(x + 14 * np.cos(h), y + 14 * np.sin(h)), xytext=(x, y),
-                         arrowprops={"arrowstyle": "-|>", "color": colour[f], "lw": 2})  # fmt: skip
-        ax_pool.text(x, y, f" {f}", color=colour[f], fontsize=9)
-    cx, cy = last["centre_cm"]
-    slots = np.asarray(last["slots_rad"])
-    rel = np.asarray(end["xy_cm"][0]) - np.array([cx, cy])
-    turn = np.arctan2(rel[1], rel[0]) - slots[0]
-    slot_x = cx + last["radius_cm"] * np.cos(slots + turn)
-    slot_y = cy + last["radius_cm"] * np.sin(slots + turn)
-    edges = [colour[f] for f in end["fish"]]
-    ax_pool.scatter(slot_x, slot_y, s=90, facecolors="none", edgecolors=edges, lw=1.5, label="slots")
+        if first <= k and f != shown["formation"] and f not in earlier:
+            earlier.append(f)
+        first += len(part)
+    for f in earlier:
+        ax_pool.plot(*_circle_xy(f), color="0.6", lw=1)
+    here = shown["formation"]
+    ax_pool.plot(*_circle_xy(here), "k--", lw=1, label=f"target circle R_C = {here['radius_cm']:.1f} cm")
+    _trails(ax_pool, states, colour, k)
+    draw_fish(ax_pool, shown, colour)
+    _slots(ax_pool, shown, colour)
     ax_pool.legend(loc="upper right", fontsize=8)
-    info = rec.run_info()
-    ax_pool.set_title(f"{rec.path.name}: {len(ids)} fish, {info.get('mode')}, seed {info.get('seed')}")
+    which = "the last state" if at_s is None else f"nearest {at_s:g} s"
+    ax_pool.set_title(
+        f"{rec.path.name}: {len(colour)} fish, {info.get('mode')}, seed {info.get('seed')}\n"
+        f"step {shown['step']} ({t_shown:.2f} s, {which}): fish {shown['fish']}"
+    )
 
-    for i, part in enumerate(parts):
-        if len(part) < 2:
-            continue
-        episode = segment_episode(part, seed)
-        t = np.array([s["step"] for s in part]) / STEP_HZ
-        ax_err.plot(t, np.sqrt(episode.tracking_sq_cm2.mean(axis=1)), color="C0",
-                    label="tracking |d_i0 - R_C| (RMS over fish)" if i == 0 else None)  # fmt: skip
-        ax_err.plot(t, np.sqrt(episode.formation_sq_cm2.mean(axis=1) / 2), color="C1",
-                    label="formation |d_ij - d_hat_ij| (RMS)" if i == 0 else None)  # fmt: skip
-        if i > 0:
-            ax_err.axvline(t[0], color="0.5", lw=0.8, ls=":")
-    ax_err.set_xlabel("time (s); dotted: membership or formation changed")
-    ax_err.set_ylabel("error (cm)")
+    _errors(ax_err, parts, seed, colour, per_fish)
+    if at_s is not None:
+        ax_err.axvline(t_shown, color="k", lw=1.0, label=f"shown: step {shown['step']}")
+    ax_err.set_xlabel("time (s)")
+    ax_err.set_ylabel("tracking error per fish (cm)" if per_fish else "error (cm)")
     ax_err.set_yscale("symlog", linthresh=1.0)
-    ax_err.legend(fontsize=8)
+    ax_err.set_ylim(bottom=0.0)  # distances: symlog would otherwise pad below zero
+    ax_err.legend(fontsize=8, ncol=2 if len(ax_err.get_legend_handles_labels()[1]) > 7 else 1)
     ax_err.grid(alpha=0.3)
     fig.tight_layout()
-    out = Path(out)
-    fig.savefig(out, dpi=110, bbox_inches="tight")
+    return fig, shown["step"]
+
+
+def plot_recording(
+    path,
+    out: str | Path,
+    gif: str | Path | None = None,
+    recording: Recording | None = None,
+    per_fish: bool = False,
+    at_s: float | None = None,
+    gif_frames: int = GIF_FRAMES,
+) -> dict:
+    """Write the figure to exactly `out` (its suffix names the format) and the animation to `gif`; what was written.
+
+    Returns {"plot", "gif", "states", "segments", "step"}: the files, the counts, the step the pool shows.
+    """
+    import matplotlib.pyplot as plt
+
+    figure_format(out)  # refuse a bad name before the work
+    if gif is not None and Path(gif).suffix.lower() != ".gif":
+        raise ShoalError(f"cannot write an animation to {str(gif)!r}: name a file ending in .gif")
+    rec = recording or read_recording(path)
+    states = _states(rec)
+    fig, step = plot_figure(rec, per_fish, at_s, states)
+    save_figure(fig, out)
     plt.close(fig)
-    if gif:
-        _gif(states, gif, model, colour)
-    return {"png": str(out), "gif": str(gif) if gif else None, "states": len(states), "segments": len(parts)}
+    if gif is not None:
+        write_gif(states, gif, ModelConfig(), fish_colours(states), gif_frames)
+    return {
+        "plot": str(out),
+        "gif": str(gif) if gif is not None else None,
+        "states": len(states),
+        "segments": len(segments(states)),
+        "step": step,
+    }
 
 
-def _gif(states: list[dict], path, model: ModelConfig, colour: dict) -> None:
+def write_gif(states: list[dict], path, model: ModelConfig, colour: dict, frames: int = GIF_FRAMES) -> int:
+    """An animation of the pool: circle, every fish's arrow and id each frame; returns the number of frames."""
     import matplotlib.pyplot as plt
     from matplotlib.animation import FuncAnimation, PillowWriter
 
-    frames = np.unique(np.linspace(0, len(states) - 1, min(GIF_FRAMES, len(states))).astype(int))
+    index = np.unique(np.linspace(0, len(states) - 1, min(frames, len(states))).astype(int))
     fig, ax = plt.subplots(figsize=(6, 4.2))
     _pool(ax, model)
     circle = ax.plot([], [], "k--", lw=1)[0]
-    dots = ax.scatter([], [], s=40)
     stamp = ax.set_title("")
+    fish: list = []
 
     def draw(frame: int):
+        for artist in fish:
+            artist.remove()
         s = states[frame]
-        f = s["formation"]
-        angle = np.linspace(0, 2 * np.pi, 121)
-        circle.set_data(
-            f["centre_cm"][0] + f["radius_cm"] * np.cos(angle), f["centre_cm"][1] + f["radius_cm"] * np.sin(angle)
-        )
-        dots.set_offsets(np.asarray(s["xy_cm"]))
-        dots.set_color([colour[i] for i in s["fish"]])
-        stamp.set_text(f"step {s['step']} ({s['step'] / STEP_HZ:.1f} s)")
-        return circle, dots, stamp
+        circle.set_data(*_circle_xy(s["formation"], 121))
+        fish[:] = draw_fish(ax, s, colour)
+        stamp.set_text(f"step {s['step']} ({s['step'] / STEP_HZ:.2f} s), fish {s['fish']}")
+        return [circle, stamp, *fish]
 
-    FuncAnimation(fig, draw, frames=frames, blit=False).save(str(path), writer=PillowWriter(fps=12))
+    FuncAnimation(fig, draw, frames=index, init_func=lambda: [], blit=False).save(
+        str(path), writer=PillowWriter(fps=GIF_FPS)
+    )
     plt.close(fig)
+    return len(index)

@@ -36,7 +36,12 @@ log = logging.getLogger("shoal.hub")
 OUTPUTS = ("observations", "detections")
 ON_LEAVE = ("remove", "stop")
 STATUS_PERIOD_S = 1.0
-"""Hub status and formation are republished this often, for processes that come late (a tracker needs both)."""
+"""The hub's status is republished this often (and on every change of phase or membership), for processes that come
+late: a Zenoh subscriber gets only what is published after it subscribed."""
+FORMATION_PERIOD_S = 1.0
+"""With `--output detections` the formation in force is also republished this often: a tracker that starts (or
+restarts) after the hub has no other source for it. Otherwise it goes out at the start and on change only, as every
+swarm state carries it (docs/protocol.md, "Late subscribers")."""
 IDLE_WAIT_S = 0.05
 """How long the loop sleeps on its change event while it waits for fish."""
 LOCK_WAIT_S = 0.1
@@ -214,6 +219,7 @@ class HubNode:
         self.missing_actions = 0
         self.observed_step = -1
         self._last_status = 0.0
+        self._last_formation = 0.0
         self._next_tick: float | None = None
 
     # --- what the hub publishes -----------------------------------------------------------
@@ -229,7 +235,12 @@ class HubNode:
 
     def publish_formation(self) -> None:
         """The formation in force."""
+        self._last_formation = time.monotonic()
         self.formation_pub.put(replace(self.sim.formation_spec, stamp=time.time()).encode())
+
+    def publish_start_poses(self, fish: list[int]) -> None:
+        """The true poses of fish entering the pool, for a tracker to begin their tracks at."""
+        self.start_pub.put(self.sim.start_poses(time.time(), fish).encode())
 
     def publish_observations(self) -> None:
         """Each fish's observation of the current step, or the camera frame a tracker observes from."""
@@ -254,10 +265,11 @@ class HubNode:
             alive = self._keep_stopped(before, alive)
         if sim.set_members(alive):
             log.info("fish in the pool at step %d: %s", sim.step, alive)
-            if sim.pool is not None:
+            if sim.pool is not None and self.phase == "running":  # before the start, _ready sends them once
+                # a change at step 0 re-places every fish (Pool.reset in slot order): then all of them enter
                 entering = sim.members if sim.step == 0 else [f for f in sim.members if f not in before]
                 if entering:
-                    self.start_pub.put(sim.start_poses(time.time(), entering).encode())
+                    self.publish_start_poses(entering)
             for f in alive:
                 if f not in self.obs_pubs:
                     self.obs_pubs[f] = self.session.declare_publisher(
@@ -350,12 +362,12 @@ class HubNode:
 
     # --- the loop -------------------------------------------------------------------------
     def _periodic(self) -> None:
-        """Status and formation once a period, for processes that came late; start poses while none moved."""
-        if time.monotonic() - self._last_status > STATUS_PERIOD_S:
+        """The status once a period; the formation too when a tracker observes (see FORMATION_PERIOD_S)."""
+        now = time.monotonic()
+        if now - self._last_status > STATUS_PERIOD_S:
             self.publish_status()
+        if self.detections and now - self._last_formation > FORMATION_PERIOD_S:
             self.publish_formation()
-            if self.sim.pool is not None and self.detections and self.sim.step == 0:
-                self.start_pub.put(self.sim.start_poses(time.time()).encode())
 
     def _ready(self, waited_since: float) -> bool:
         """Whether enough fish are live to step (the first time, `min_fish`; later, two)."""
@@ -370,6 +382,8 @@ class HubNode:
                 return False
             self.phase = "running"
             log.info("running %s with %d fish, seed %d", s.mode, len(sim.members), s.swarm.seed)
+            # every fish enters at step 0; until now each join re-placed them all, so their poses go out once, here
+            self.publish_start_poses(sim.members)
             self.publish_status()
         return sim.pool is not None  # fewer than two fish: wait for more
 

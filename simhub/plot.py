@@ -9,10 +9,46 @@ import numpy as np
 from simhub.actions import STEP_HZ
 from simhub.config import ModelConfig
 from simhub.episode import EpisodeResult
+from simhub.errors import ShoalError
+from simhub.metrics import window_slice
+
+PLOT_FORMATS = ("png", "svg", "pdf", "jpg", "jpeg", "webp", "tif", "tiff", "eps", "ps")
+"""What a figure can be written as; the file's suffix names which."""
+
+
+def figure_format(path: str | Path) -> str:
+    """The format a figure written to `path` takes, from its suffix; ShoalError if it names none of PLOT_FORMATS."""
+    suffix = Path(path).suffix.lower().removeprefix(".")
+    if suffix not in PLOT_FORMATS:
+        what = f"suffix {Path(path).suffix!r}" if suffix else "no suffix"
+        raise ShoalError(
+            f"cannot write a figure to {str(path)!r} ({what}): name a file ending in "
+            + ", ".join(f".{f}" for f in PLOT_FORMATS)
+        )
+    return suffix
+
+
+def save_figure(fig, path: str | Path) -> Path:
+    """Write `fig` to exactly `path`, in the format its suffix names (nothing else is written)."""
+    path = Path(path)
+    # an explicit format: matplotlib would otherwise append ".png" to a name it does not recognise
+    fig.savefig(path, format=figure_format(path), dpi=110, bbox_inches="tight")
+    return path
+
+
+def shade_steady_window(ax, t_s: np.ndarray) -> None:
+    """Shade the steady window (metrics.window_slice) of an episode whose T + 1 states are at times `t_s`."""
+    n_steps = len(t_s) - 1
+    if n_steps < 1:
+        return
+    steady = window_slice("steady", n_steps)
+    # rows() evaluate the states the actions led to (1..T): the window's first state is 1 + its first step
+    ax.axvspan(t_s[1 + steady.start], t_s[-1], color="0.9", zorder=0, label="steady window")
 
 
 def plot_episode(result: EpisodeResult, path: str | Path, model: ModelConfig | None = None, title: str = "") -> Path:
-    """Write a PNG of `result` to `path` and return the path."""
+    """Write the figure of `result` to exactly `path` (its suffix names the format) and return the path."""
+    figure_format(path)
     import matplotlib
 
     matplotlib.use("Agg")
@@ -21,7 +57,6 @@ def plot_episode(result: EpisodeResult, path: str | Path, model: ModelConfig | N
     model = model or ModelConfig()
     formation = result.formation
     poses = result.poses
-    n_steps = len(result.actions)
     fig, (ax_pool, ax_err) = plt.subplots(1, 2, figsize=(13, 5), gridspec_kw={"width_ratios": [1.25, 1]})
 
     ax_pool.add_patch(plt.Rectangle((0, 0), model.pool_width_cm, model.pool_height_cm, fill=False, lw=1.5, color="k"))
@@ -61,14 +96,13 @@ def plot_episode(result: EpisodeResult, path: str | Path, model: ModelConfig | N
     t = np.arange(len(poses)) / STEP_HZ
     ax_err.plot(t, np.sqrt(result.tracking_sq_cm2.mean(axis=1)), label="tracking |d_i0 - R_C| (RMS over fish)")
     ax_err.plot(t, np.sqrt(result.formation_sq_cm2.mean(axis=1) / 2), label="formation |d_ij - d_hat_ij| (RMS)")
-    ax_err.axvspan(t[1 + n_steps // 2], t[-1], color="0.9", label="steady window")
+    shade_steady_window(ax_err, t)
     ax_err.set_xlabel("time (s)")
     ax_err.set_ylabel("error (cm)")
     ax_err.set_yscale("symlog", linthresh=1.0)
     ax_err.legend(fontsize=8)
     ax_err.grid(alpha=0.3)
     fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110, bbox_inches="tight")
+    path = save_figure(fig, path)
     plt.close(fig)
     return path

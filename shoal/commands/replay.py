@@ -30,10 +30,14 @@ def add_parsers(sub) -> None:
     r_verify.add_argument("file")
     r_verify.add_argument("--policy", help="policy to check the actions with (default: the recorded one)")
     r_verify.add_argument("--json", action="store_true", help='print {"ok", "checked", "first_divergence"}')
-    r_plot = rsub.add_parser("plot", help="trajectories, circle, slots and errors over time")
+    r_plot = rsub.add_parser("plot", help="which fish, when: trails, circle, slots, errors over time, changes")
     r_plot.add_argument("file")
-    r_plot.add_argument("-o", "--output", required=True, help="PNG to write")
-    r_plot.add_argument("--gif", help="also write an animation to this GIF")
+    r_plot.add_argument("-o", "--output", required=True,
+                        help="the figure to write, only it; its suffix says .png, .svg, .pdf, ...")  # fmt: skip
+    r_plot.add_argument("--gif", help="also write an animation with fish ids and headings to this .gif")
+    r_plot.add_argument("--per-fish", action="store_true", help="one tracking-error line per fish, and the RMS")
+    r_plot.add_argument("--at", dest="at_s", type=float, metavar="T",
+                        help="draw the pool at the state nearest T seconds (step / 25 Hz), not the last")  # fmt: skip
     r_recover = rsub.add_parser("recover", help="keep every complete chunk of a damaged recording")
     r_recover.add_argument("file")
     r_recover.add_argument("-o", "--output", required=True, help="MCAP file to write")
@@ -69,8 +73,9 @@ def _verify(args: argparse.Namespace) -> int:
 def _plot(args: argparse.Namespace) -> int:
     from replay.plot import plot_recording
 
-    out = plot_recording(args.file, args.output, args.gif)
-    print(f"plot written to {out['png']}" + (f", animation to {out['gif']}" if out["gif"] else ""))
+    out = plot_recording(args.file, args.output, args.gif, per_fish=args.per_fish, at_s=args.at_s)
+    animation = f", animation to {out['gif']}" if out["gif"] else ""
+    print(f"plot of step {out['step']} written to {out['plot']}{animation}")
     return 0
 
 
