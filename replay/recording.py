@@ -17,6 +17,8 @@ from mcap.stream_reader import StreamReader
 from simhub.errors import ShoalError
 
 MAGIC = b"\x89MCAP0\r\n"
+HUB_METADATA = "shoal.hub"
+"""The metadata record with the hub's last status, written when a recorder finishes."""
 
 
 @dataclass(frozen=True)
@@ -66,7 +68,7 @@ class Recording:
         info: dict = {}
         for status in self.of_type("shoal.HubStatus")[-1:]:
             info.update({k: status.get(k) for k in ("seed", "mode", "dynamics", "hz", "shoal_version")})
-        hub = self.metadata.get("shoal.hub", {})
+        hub = self.metadata.get(HUB_METADATA, {})
         for k in ("seed", "mode", "dynamics", "hz", "shoal_version"):
             if info.get(k) is None and k in hub:
                 info[k] = json.loads(hub[k])

@@ -266,5 +266,8 @@ def test_a_killed_recorder_loses_at_most_about_a_second(swarm, tmp_path):
     last = kept.entries[-1].log_time_ns / 1e9
     assert killed_at - last < 1.6, f"lost {killed_at - last:.2f} s"
     assert len(kept.of_type("shoal.SwarmState")) > 40
+    assert "shoal.run" in kept.metadata and "rebuilt" in kept.metadata["shoal.hub"]  # the summary rebuilt
+    assert json.loads(kept.metadata["shoal.hub"]["step"]) == kept.of_type("shoal.SwarmState")[-1]["step"]
+    assert "the hub summary rebuilt" in out.stdout
     shutil.copy(fixed, tmp_path / "again.mcap")
     assert info(tmp_path / "again.mcap")["mode"] == "realtime"
