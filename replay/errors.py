@@ -9,14 +9,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from replay.recording import Recording, read_recording, segment_episode, segments
+from replay.recording import Recording, check_versions, read_recording, segment_episode, segments
 from simhub.actions import STEP_HZ
 from simhub.config import ModelConfig, TaskConfig
 from simhub.errors import ShoalError
 from simhub.geometry import signed_distance_to_circle
 from simhub.metrics import WINDOWS, near_pairs, window_slice
 from simhub.observation import pairwise_distances
-from simhub.wire.messages import PROTOCOL_VERSION
 
 OFF_CIRCLE_CM = 15.0
 """A fish is off the circle when its true |d_i| exceeds this (the first such step is reported)."""
@@ -29,12 +28,7 @@ def recorded_states(rec: Recording) -> list[dict]:
     states = rec.of_type("shoal.SwarmState")
     if not states:
         raise ShoalError(f"{rec.path} has no swarm states (shoal.SwarmState): was the hub recorded?")
-    versions = {s.get("version") for s in states} - {PROTOCOL_VERSION}
-    if versions:
-        raise ShoalError(
-            f"{rec.path} holds swarm states of protocol version {sorted(versions, key=str)}, this shoal reads "
-            f"version {PROTOCOL_VERSION}: use the shoal release that recorded it"
-        )
+    check_versions(rec.path, states, "swarm states")
     return states
 
 

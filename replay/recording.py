@@ -123,6 +123,23 @@ def read_recording(path: str | Path, allow_truncated: bool = False) -> Recording
     return recording
 
 
+def readable_versions() -> set[int]:
+    """The protocol versions whose recordings this shoal reads (their messages have today's fields)."""
+    from simhub.wire.messages import PROTOCOL_VERSION
+
+    return {PROTOCOL_VERSION}
+
+
+def check_versions(path, messages: list[dict], what: str) -> None:
+    """A one-line ShoalError if any of `messages` is of a protocol version this shoal cannot read."""
+    unknown = {m.get("version") for m in messages} - readable_versions()
+    if unknown:
+        raise ShoalError(
+            f"{path} holds {what} of protocol version {sorted(unknown, key=str)}, this shoal reads version(s) "
+            f"{sorted(readable_versions())}: use the shoal release that recorded it"
+        )
+
+
 def segments(states: list[dict]) -> list[list[dict]]:
     """Consecutive swarm states with the same fish and formation, in order."""
     out: list[list[dict]] = []

@@ -25,7 +25,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from replay.recording import Recording, read_recording
+from replay.recording import Recording, check_versions, read_recording
 from simhub.actions import STOP
 from simhub.errors import ShoalError
 from simhub.observation import OBS_LAYOUT_VERSION
@@ -110,6 +110,13 @@ def verify(path, policy: str | None = None, recording: Recording | None = None) 
             f"{rec.path} was recorded with observation layout {sorted(layouts - {OBS_LAYOUT_VERSION})}, "
             f"this shoal computes layout {OBS_LAYOUT_VERSION}: it cannot be replayed bit for bit"
         )
+    states = rec.of_type("shoal.SwarmState")
+    if not states and not observations:
+        raise ShoalError(
+            f"{rec.path} holds no swarm states and no observations: nothing to verify "
+            "(record the hub's keys: `shoal launch --record` or `shoal record` beside a running swarm)"
+        )
+    check_versions(rec.path, states + observations, "messages")
     info = rec.run_info()
     policy = policy or info.get("policy")
     if not observations:
@@ -118,7 +125,6 @@ def verify(path, policy: str | None = None, recording: Recording | None = None) 
         _verify_controllers(rec, observations, policy, verdict)
     else:
         verdict.skip("controllers", "no policy in the recording's metadata: name it with --policy")
-    states = rec.of_type("shoal.SwarmState")
     if not states:
         verdict.skip("link", "no swarm states recorded (was the hub recorded?)")
         verdict.skip("simulator", "no swarm states recorded (was the hub recorded?)")

@@ -16,6 +16,7 @@ import logging
 import queue
 import threading
 import time
+from array import array
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -214,7 +215,8 @@ class HubNode:
         self.phase = "waiting"
         self.stopped: set[int] = set()
         """Fish whose controller is gone but which stay in the pool ('stop' on leave)."""
-        self.step_s: list[float] = []
+        self.step_s = array("d")
+        """Every step's wall time in s (8 bytes a step: the summary's median and p99)."""
         self.late_steps = 0
         self.missing_actions = 0
         self.observed_step = -1
@@ -426,7 +428,7 @@ class HubNode:
 
     def summary(self) -> dict:
         """Steps, error ROWs, step time median/p99 in ms, late steps, rejections (and the camera's error)."""
-        times_ms = np.asarray(self.step_s) * 1e3
+        times_ms = np.frombuffer(self.step_s, dtype=np.float64) * 1e3
         sim = self.sim
         summary = {
             "steps": sim.step,

@@ -69,8 +69,26 @@ def error_row(
     tracking_sq_cm2 and formation_sq_cm2 are (T, N) over the window's steps; collisions is
     the number of times a pair of fish came closer than a body width in the window.
     """
-    err_t = float(np.mean(tracking_sq_cm2))
-    err_f = float(np.sum(formation_sq_cm2) / (2.0 * formation_sq_cm2.size))
+    return error_row_of_step_sums(
+        n_fish, window, tracking_sq_cm2.sum(axis=-1), formation_sq_cm2.sum(axis=-1), collisions
+    )
+
+
+def error_row_of_step_sums(
+    n_fish: int,
+    window: str,
+    tracking_step_sum_cm2: np.ndarray,
+    formation_step_sum_cm2: np.ndarray,
+    collisions: int,
+) -> dict:
+    """The ROW from each step's sums over the fish, (T,) each: what a long run keeps instead of its poses.
+
+    Summed per step, then over the steps, so that a run reduced as it goes and one evaluated at the
+    end give the same bits.
+    """
+    size = len(tracking_step_sum_cm2) * n_fish
+    err_t = float(np.sum(tracking_step_sum_cm2) / size)
+    err_f = float(np.sum(formation_step_sum_cm2) / (2.0 * size))
     return {
         "fish": int(n_fish),
         "window": window,

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import logging
 import time
+from array import array
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -26,6 +27,7 @@ from simhub.core import Pool, join_pose
 from simhub.episode import EpisodeResult, evaluate_poses
 from simhub.errors import ShoalError, require_positive
 from simhub.formation import DEFAULT_RADIUS_CM, POOL_CENTRE_CM, Formation, fitted_formation, slot_list
+from simhub.metrics import WINDOWS, error_row_of_step_sums, window_slice
 from simhub.observation import OBS_LAYOUT_VERSION
 from simhub.wire.messages import CameraFrame, FishObservation, FormationMessage, StartPoses, SwarmState
 
@@ -48,6 +50,9 @@ class SwarmSettings:
     task: TaskConfig = field(default_factory=TaskConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
     """What the simulated camera gets wrong (hub --output detections)."""
+    keep_poses: bool = True
+    """Keep every pose of the segment (for `segment()`, a plot); False keeps only what its ROWs need,
+    so a run of hours holds its memory (the hub without --plot)."""
 
     def __post_init__(self) -> None:
         require_positive("radius_cm", self.radius_cm)
@@ -82,8 +87,8 @@ class SwarmSim:
             slots_rad=slot_list(s.slots),
             name=s.slots if isinstance(s.slots, str) else "custom",
         )
-        self._segment: list[tuple[np.ndarray, np.ndarray, list[int] | None]] = []
-        """Per state since the last membership or formation change: true xy, heading, the action that led to it."""
+        self._segment: SegmentErrors | None = None
+        """The states since the last membership or formation change, reduced to what their ROWs need."""
         self._parked: dict[int, _Parked] = {}
 
     # --- membership and formation ---------------------------------------------------------
@@ -94,7 +99,7 @@ class SwarmSim:
             return False
         old = self._current_fish()
         self.members = fish
-        self._segment = []
+        self._segment = None
         if len(fish) < 2:
             self._parked.update({f: old[f] for f in fish if f in old})
             self.pool = None
@@ -239,29 +244,86 @@ class SwarmSim:
         return applied, late
 
     def _record(self, action: list[int] | None) -> None:
-        """Append the current true pose to the segment (the first state of a segment has no action)."""
+        """Add the current true pose to the segment (the first state of a segment has no action)."""
         pool = self._live_pool()
-        self._segment.append((pool.xy_cm[0].copy(), pool.heading_rad[0].copy(), action))
+        self._segment.add(pool.xy_cm[0].copy(), pool.heading_rad[0].copy(), action)
 
     def _new_segment(self) -> None:
-        self._segment = []
+        self._segment = None
         if self.pool is not None:
+            s = self.settings
+            self._segment = SegmentErrors(self.pool.formation(0), s.task, s.seed, s.keep_poses)
             self._record(None)
 
     def segment(self) -> EpisodeResult | None:
-        """The run since the last membership or formation change, as an evaluated episode (errors computed here)."""
-        if len(self._segment) < 2 or self.pool is None:
-            return None
-        return evaluate_poses(
-            self.pool.formation(0),
-            np.stack([s[0] for s in self._segment]),
-            np.stack([s[1] for s in self._segment]),
-            np.asarray([s[2] for s in self._segment[1:]]),
-            self.settings.seed,
-            self.settings.task,
-        )
+        """The run since the last membership or formation change as an evaluated episode (None without keep_poses)."""
+        return None if self._segment is None or self.pool is None else self._segment.episode()
 
     def rows(self) -> list[dict]:
         """The formation's error ROWs over the steps since the last membership or formation change."""
-        episode = self.segment()
-        return [] if episode is None else episode.rows()
+        return [] if self._segment is None else self._segment.rows()
+
+
+class SegmentErrors:
+    """A segment's states reduced as they come: each step's error sums over the fish and its near-collision
+    onsets (24 bytes a step), from poses evaluated `BLOCK_STEPS` at a time; every pose too if asked."""
+
+    BLOCK_STEPS = 250
+
+    def __init__(self, formation: Formation, task: TaskConfig, seed: int, keep_poses: bool) -> None:
+        self.formation, self.task, self.seed = formation, task, seed
+        self._block: list[tuple[np.ndarray, np.ndarray]] = []
+        self._last: tuple[np.ndarray, np.ndarray] | None = None
+        """The last pose already reduced: the next block's near-collision onsets start from it."""
+        self.tracking_step_sum = array("d")
+        self.formation_step_sum = array("d")
+        self.onsets = array("q")
+        self.actions = array("q")
+        self.n_fish = len(formation.slot_angles_rad)
+        self._poses: list[tuple[np.ndarray, np.ndarray]] | None = [] if keep_poses else None
+
+    def add(self, xy_cm: np.ndarray, heading_rad: np.ndarray, action: list[int] | None) -> None:
+        """One state: its true poses (N, 2) cm and (N,) rad, and the actions that led to it (None for the first)."""
+        self._block.append((xy_cm, heading_rad))
+        if action is not None:
+            self.actions.extend(action)
+        if self._poses is not None:
+            self._poses.append((xy_cm, heading_rad))
+        if len(self._block) >= self.BLOCK_STEPS:
+            self._reduce()
+
+    def _reduce(self) -> None:
+        if not self._block:
+            return
+        states = ([self._last] if self._last is not None else []) + self._block
+        done = evaluate_poses(self.formation, np.stack([s[0] for s in states]), np.stack([s[1] for s in states]),
+                              np.zeros((len(states) - 1, self.n_fish), np.int64), self.seed, self.task)  # fmt: skip
+        skip = 1 if self._last is not None else 0
+        self.tracking_step_sum.extend(done.tracking_sq_cm2[skip:].sum(axis=-1))
+        self.formation_step_sum.extend(done.formation_sq_cm2[skip:].sum(axis=-1))
+        self.onsets.extend(done.collision_onsets[skip:])
+        self._last = self._block[-1]
+        self._block = []
+
+    def rows(self) -> list[dict]:
+        """One error ROW per window over states 1..T (those the actions led to); [] before the first step."""
+        self._reduce()
+        n_steps = len(self.tracking_step_sum) - 1
+        if n_steps < 1:
+            return []
+        tracking = np.frombuffer(self.tracking_step_sum, dtype=np.float64)[1:]
+        formation = np.frombuffer(self.formation_step_sum, dtype=np.float64)[1:]
+        onsets = np.frombuffer(self.onsets, dtype=np.int64)[1:]
+        rows = []
+        for window in WINDOWS:
+            w = window_slice(window, n_steps)
+            rows.append(error_row_of_step_sums(self.n_fish, window, tracking[w], formation[w], int(onsets[w].sum())))
+        return rows
+
+    def episode(self) -> EpisodeResult | None:
+        """Every kept pose as an evaluated episode; None if poses are not kept or there is no step yet."""
+        if self._poses is None or len(self._poses) < 2:
+            return None
+        actions = np.frombuffer(self.actions, dtype=np.int64).reshape(len(self._poses) - 1, self.n_fish)
+        return evaluate_poses(self.formation, np.stack([p[0] for p in self._poses]),
+                              np.stack([p[1] for p in self._poses]), actions, self.seed, self.task)  # fmt: skip

@@ -144,3 +144,20 @@ def test_the_default_policy_picks_the_stream_of_the_fish_id():
     direct = [int(policy.act(np.array([values]), fish_ids=[i])[0]) for i in range(6)]
     via = [FishController(i, load_policy("default")).on_observation(obs(i, 0)).action for i in range(6)]
     assert via == direct
+
+
+def test_a_run_reduced_as_it_goes_gives_the_rows_of_its_poses_across_blocks():
+    """The hub without --plot keeps per-step error sums, not poses: the same ROWs, near-collisions across blocks."""
+    rng = np.random.default_rng(3)
+    kept, reduced = SwarmSim(SwarmSettings(seed=2)), SwarmSim(SwarmSettings(seed=2, keep_poses=False))
+    for sim in (kept, reduced):
+        sim.set_members(list(range(8)))
+    for _ in range(3 * 250 + 17):  # three full blocks and a partial one
+        actions = {f: int(a) for f, a in zip(range(8), rng.integers(0, 15, 8), strict=True)}
+        kept.advance(actions)
+        reduced.advance(actions)
+    episode = kept.segment()
+    assert reduced.segment() is None and episode is not None
+    assert reduced.rows() == kept.rows() == episode.rows()
+    assert episode.rows()[0]["collisions"] > 0  # random actions crowd the pool: onsets span the block edges
+    assert len(reduced._segment.tracking_step_sum) == 3 * 250 + 18

@@ -65,3 +65,20 @@ def test_a_realtime_run_checks_the_link_and_is_partial(tmp_path):
     verdict = verify(path)
     assert verdict.verdict == "partial", verdict.format()
     assert [s["check"] for s in verdict.skipped] == ["simulator"] and verdict.checked["links"] > 100
+
+
+def test_bad_recordings_get_one_line_naming_what_is_wrong_and_what_to_do(tmp_path):
+    empty = rewrite(DEFAULT, tmp_path / "empty.mcap",
+                    lambda name, d: None if name in ("shoal.SwarmState", "shoal.FishObservation") else d)  # fmt: skip
+    old = rewrite(
+        DEFAULT, tmp_path / "old.mcap", lambda name, d: {**d, "version": 0} if name == "shoal.SwarmState" else d
+    )
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"not an mcap file at all")
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(DEFAULT.read_bytes()[:15_000])
+    for path, what in ((empty, "nothing to verify"), (old, "protocol version [0]"), (junk, "not an MCAP file"),
+                       (cut, "shoal replay recover")):  # fmt: skip
+        out = subprocess.run([*SHOAL, "replay", "verify", str(path)], capture_output=True, text=True, timeout=60)
+        assert out.returncode == 2 and what in out.stderr, out.stderr
+        assert len(out.stderr.strip().splitlines()) == 1 and "Traceback" not in out.stderr

@@ -36,6 +36,7 @@ def _camera_options(p: argparse.ArgumentParser, prefix: str) -> None:
 def add_parsers(sub) -> None:
     """The runtime subcommands."""
     from agents.controller import WATCHDOG_S
+    from replay.view import ViewSettings
     from shoal.launch import LaunchSettings
     from simhub.camera import CameraConfig
     from simhub.formation import POOL_CENTRE_CM
@@ -97,6 +98,8 @@ def add_parsers(sub) -> None:
     launch.add_argument("--seed", type=int, default=ls["seed"], help=f"seed (default {ls['seed']})")
     launch.add_argument("--listen", help="router endpoint (default: a free loopback port)")
     launch.add_argument("--record", help="record every message to this MCAP file")
+    launch.add_argument("--view", type=int, nargs="?", const=default_of(ViewSettings, "port"), metavar="PORT",
+                        help="serve the run live to Foxglove (`shoal view`), on PORT (default %(const)s)")  # fmt: skip
     launch.add_argument(
         "--radius", type=float, default=ls["radius_cm"], help=f"R_C in cm (default {ls['radius_cm']:g})"
     )
@@ -190,6 +193,7 @@ def cmd_hub(args: argparse.Namespace) -> int:
         slots=args.slots,
         model=ModelConfig(dynamics=args.dynamics),
         camera=camera,
+        keep_poses=bool(args.plot),  # without a plot the hub keeps 24 bytes a step, not every pose
     )
     settings = HubSettings(
         swarm=swarm, mode=args.mode, hz=args.hz, steps=args.steps, duration_s=args.duration, min_fish=args.min_fish,
@@ -240,7 +244,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
         listen=args.listen, record=args.record, radius_cm=args.radius, slots=args.slots, hz=args.hz,
         deadline_s=args.deadline, watchdog_s=args.watchdog, plot=args.plot, source=args.source, secure=args.secure,
         respawn=args.respawn, hub_args=["--dynamics", args.dynamics] + (camera + heading if tracker else []),
-        tracker_args=heading if tracker else [],
+        tracker_args=heading if tracker else [], view_port=args.view,
     )  # fmt: skip
     summary = launch(settings)
     print(json.dumps(summary) if args.json else format_summary(summary))
