@@ -1,7 +1,7 @@
 """`shoal replay play`: republish a recording into Zenoh with its original timing (or faster, or looped).
 
 Samples go back on their keys; liveliness changes (recorded as shoal.Liveliness) and the
-Foxglove scene are not samples of the swarm and are not republished.
+Foxglove scene and transform are not samples of the swarm and are not republished.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import time
 from replay.recording import read_recording
 from simhub.errors import ShoalError, require_positive
 
-NOT_REPLAYED = ("shoal.Liveliness", "foxglove.SceneUpdate")
+NOT_REPLAYED = ("shoal.Liveliness", "foxglove.SceneUpdate", "foxglove.FrameTransform")
 
 
 def play(

@@ -4,7 +4,9 @@ log_time is when the recorder received a sample (ns since the Unix epoch), publi
 message's own `stamp`. Chunks are zstd-compressed and closed at least every `flush_s`
 seconds, so a recorder killed mid-run loses at most about that much (`shoal replay
 recover` keeps the rest). Beside the raw channels, each swarm state is also drawn as a
-`foxglove.SceneUpdate` on `/foxglove/scene`. Run metadata goes in MCAP metadata records:
+`foxglove.SceneUpdate` on `/foxglove/scene` with the `world` -> `pool` `foxglove.FrameTransform`
+on `/tf` (replay.foxglove): those two channels carry the Foxglove SDK's protobuf schemas and
+encoding, the shoal channels JSON and their JSON Schemas. Run metadata goes in MCAP metadata records:
 `shoal.run` at the start (what the recorder was told), `shoal.hub` at the end (the hub's
 last status: seed, mode, dynamics, members).
 
@@ -24,16 +26,15 @@ from pathlib import Path
 import zenoh
 from mcap.writer import CompressionType, Writer
 
-from replay.foxglove import SCENE_UPDATE, SceneEncoder, scene_update_schema
+from replay.foxglove import SCHEMAS, SceneEncoder
 from simhub.errors import ShoalError
 from simhub.wire.keys import Keys
 from simhub.wire.messages import MESSAGE_TYPES, LivelinessChange
 
 log = logging.getLogger("shoal.record")
 
-SCENE_TOPIC = "/foxglove/scene"
 PROFILE = "shoal"
-"""The MCAP profile: JSON messages whose schemas are the shoal protocol's (docs/protocol.md)."""
+"""The MCAP profile: the shoal protocol's JSON messages and schemas (docs/protocol.md), beside Foxglove's scene."""
 RUN_METADATA = "shoal.run"
 HUB_METADATA = "shoal.hub"
 FLUSH_S = 1.0
@@ -87,7 +88,6 @@ class Recorder:
         self.written = 0
         self._schemas: dict[str, int] = {}
         self._channels: dict[tuple[str, str | None], int] = {}
-        self._neighbours: dict[int, list[int]] = {}
         self._scenes = SceneEncoder()
         self._last_status: bytes | None = None
         self._stream = open(self.path, "wb")  # noqa: SIM115 - closed in finish()
@@ -110,18 +110,29 @@ class Recorder:
 
     # the writing side
     def _schema_id(self, kind: str | None) -> int:
-        if kind is None or kind not in MESSAGE_TYPES and kind != SCENE_UPDATE:
+        if kind is None or kind not in MESSAGE_TYPES:
             return 0  # no schema: MCAP's "schemaless" channel
         if kind not in self._schemas:
-            schema = scene_update_schema() if kind == SCENE_UPDATE else MESSAGE_TYPES[kind].json_schema()
+            schema = MESSAGE_TYPES[kind].json_schema()
             self._schemas[kind] = self._writer.register_schema(kind, "jsonschema", json.dumps(schema).encode())
         return self._schemas[kind]
 
     def _channel_id(self, topic: str, kind: str | None) -> int:
-        key = (topic, kind if kind in MESSAGE_TYPES or kind == SCENE_UPDATE else None)
+        key = (topic, kind if kind in MESSAGE_TYPES else None)
         channel = self._channels.get(key)
         if channel is None:
             channel = self._writer.register_channel(topic, "json", self._schema_id(key[1]))
+            self._channels[key] = channel
+        return channel
+
+    def _foxglove_channel_id(self, topic: str) -> int:
+        """The channel of a Foxglove topic, registered with the SDK's schema and encoding (protobuf)."""
+        key = (topic, SCHEMAS[topic].name)
+        channel = self._channels.get(key)
+        if channel is None:
+            schema = SCHEMAS[topic]
+            schema_id = self._writer.register_schema(schema.name, schema.encoding, schema.data)
+            channel = self._writer.register_channel(topic, schema.encoding, schema_id)
             self._channels[key] = channel
         return channel
 
@@ -135,7 +146,7 @@ class Recorder:
         if kind == "shoal.FishObservation":
             found = _NEIGHBOURS.search(payload)
             if found is not None:
-                self._neighbours[int(found.group(1))] = [int(found.group(2)), int(found.group(3))]
+                self._scenes.on_observation(int(found.group(1)), [int(found.group(2)), int(found.group(3))])
         elif kind == "shoal.HubStatus":
             self._last_status = payload
         elif kind == "shoal.SwarmState":
@@ -143,10 +154,11 @@ class Recorder:
 
     def _write_scene(self, payload: bytes, log_time_ns: int, publish_ns: int) -> None:
         try:
-            data = self._scenes.encode(json.loads(payload), self._neighbours)
-        except (ValueError, KeyError, TypeError, AttributeError):
-            return  # a malformed state is recorded raw; it just gets no drawing
-        self._writer.add_message(self._channel_id(SCENE_TOPIC, SCENE_UPDATE), log_time_ns, data, publish_ns)
+            drawn = self._scenes.messages(json.loads(payload))
+        except Exception:  # noqa: BLE001 - the state is not schema-checked here: any malformed one is recorded raw
+            return  # and just gets no drawing
+        for topic, data in drawn:
+            self._writer.add_message(self._foxglove_channel_id(topic), log_time_ns, data, publish_ns)
 
     def drain(self) -> int:
         """Write everything queued so far; flush a chunk if the last flush is flush_s old. Returns how many."""

@@ -80,7 +80,7 @@ def log_setup(verbose: bool = False) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """The `shoal` parser with one subparser per subcommand."""
-    from shoal.commands import learn, replay, runtime, simulate
+    from shoal.commands import learn, replay, runtime, simulate, view
 
     parser = Parser(prog="shoal", description="Circle formation of fish-like robots: simulate, control, record.")
     parser.add_argument("--version", action="version", version=f"shoal {__version__}")
@@ -89,6 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
     runtime.add_parsers(sub)
     learn.add_parsers(sub)
     replay.add_parsers(sub)
+    view.add_parsers(sub)
     return parser
 
 

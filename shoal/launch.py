@@ -68,6 +68,8 @@ class LaunchSettings:
     """Extra `shoal hub` options (e.g. --dynamics cpg)."""
     tracker_args: list[str] = field(default_factory=list)
     """Extra `shoal tracker` options (e.g. --heading-noise 0.03)."""
+    view_port: int | None = None
+    """Serve the run live to Foxglove (`shoal view`) on this port; None: no view."""
 
     def __post_init__(self) -> None:
         if isinstance(self.fish, bool) or int(self.fish) != self.fish or self.fish < 2:
@@ -78,6 +80,8 @@ class LaunchSettings:
             raise ShoalError("give --steps T or --duration S: a launch must end")
         if self.record is not None and Path(self.record).is_dir():
             raise ShoalError(f"--record must be a file name, got the folder {self.record!r}")
+        if self.view_port is not None and not 0 <= self.view_port <= 65535:
+            raise ShoalError(f"--view must be a TCP port 0..65535, got {self.view_port!r}")
 
 
 def free_endpoint() -> str:
@@ -214,6 +218,11 @@ def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = N
                                               *creds.get("operator", [])], sink)  # fmt: skip
                 children.append(recorder)
                 _wait_ready(recorder, 20.0, stop)
+            if settings.view_port is not None:
+                view = Child("view", ["view", "--port", str(settings.view_port), "--connect", endpoint,
+                                      "--namespace", settings.namespace, *creds.get("operator", [])], sink)  # fmt: skip
+                children.append(view)
+                _wait_ready(view, 20.0, stop)
             hub_argv = [
                 "hub", "--mode", settings.mode, "--connect", endpoint, "--seed", str(settings.seed),
                 "--min-fish", str(settings.fish), "--radius", str(settings.radius_cm), "--slots", settings.slots,
@@ -290,6 +299,7 @@ def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = N
                 "hub",
                 "tracker",
                 "recorder",
+                "view",
                 "router",
             )  # the recorder sees the agents leave and the hub's last state
             for c in [*agents, *[c for name in order for c in children if c.name == name]]:
@@ -316,7 +326,7 @@ def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = N
         for i, c in enumerate(agents)
     ]
     summary["restarts"] = {str(i): n for i, n in restarts.items()}
-    summary["cpu_s"] = {c.name: c.cpu_s for c in children if c.name in ("router", "hub", "recorder", "tracker")}
+    summary["cpu_s"] = {c.name: c.cpu_s for c in children if c.name in ("router", "hub", "recorder", "tracker", "view")}
     if settings.record:
         summary["record"] = str(Path(settings.record).resolve())
     return summary
