@@ -1,11 +1,13 @@
 """What `shoal view` costs a lockstep run: the hub's step median without a view, with an unwatched view, and watched.
 
-    python benchmarks/bench_view.py              # 3 fish, 300 steps, 5 alternating rounds (about 3 min)
+    python benchmarks/bench_view.py              # 3 fish, 300 steps, 7 alternating rounds (about 4 min)
     python benchmarks/bench_view.py --rounds 1   # a smoke run
 
 Every run is a real `shoal launch --fish 3 --steps 300` (router, hub, three agents on loopback),
 in rounds of three alternating runs: no view; `--view` with no client; `--view` with a Foxglove
-WebSocket client (plain `websockets`, this process) subscribed to every channel it advertises.
+WebSocket client subscribed to every channel it advertises. The client (plain `websockets`) is
+a process of its own at nice 19: Foxglove normally runs on the operator's machine, and here it
+shares the run's two cores; its CPU time is reported beside the view's.
 """
 
 from __future__ import annotations
@@ -15,9 +17,10 @@ import asyncio
 import json
 import os
 import platform
+import resource
 import socket
+import subprocess
 import sys
-import threading
 from datetime import date
 from pathlib import Path
 
@@ -42,70 +45,69 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-class Watcher(threading.Thread):
-    """A Foxglove WebSocket client that subscribes to every advertised channel and counts what it receives."""
-
-    def __init__(self, port: int) -> None:
-        super().__init__(daemon=True)
-        self.port, self.received, self.channels = port, 0, 0
-        self.done = threading.Event()
-
-    def run(self) -> None:
-        asyncio.run(self._watch())
-
-    async def _watch(self) -> None:
-        while not self.done.is_set():
+async def watch(port: int, seconds: float) -> tuple[int, int]:
+    """Subscribe to every channel the server advertises until it closes (or `seconds`); (messages, channels)."""
+    loop = asyncio.get_running_loop()
+    end = loop.time() + seconds
+    while True:
+        try:
+            ws = await websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"])
+            break
+        except OSError:
+            if loop.time() > end:
+                return 0, 0
+            await asyncio.sleep(0.02)
+    received = channels = 0
+    async with ws:
+        while loop.time() < end:
             try:
-                ws = await websockets.connect(f"ws://127.0.0.1:{self.port}", subprotocols=["foxglove.sdk.v1"])
+                frame = await asyncio.wait_for(ws.recv(), 0.2)
+            except TimeoutError:
+                continue
+            except websockets.ConnectionClosed:
                 break
-            except OSError:
-                await asyncio.sleep(0.02)
-        else:
-            return
-        async with ws:
-            while not self.done.is_set():
-                try:
-                    frame = await asyncio.wait_for(ws.recv(), 0.2)
-                except TimeoutError:
-                    continue
-                except websockets.ConnectionClosed:
-                    return
-                if isinstance(frame, bytes):
-                    self.received += 1
-                    continue
-                op = json.loads(frame)
-                if op["op"] == "advertise":
-                    subs = [{"id": self.channels + i + 1, "channelId": c["id"]} for i, c in enumerate(op["channels"])]
-                    self.channels += len(subs)
-                    await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+            if isinstance(frame, bytes):
+                received += 1
+                continue
+            op = json.loads(frame)
+            if op["op"] == "advertise":
+                subs = [{"id": channels + i + 1, "channelId": c["id"]} for i, c in enumerate(op["channels"])]
+                channels += len(subs)
+                await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+    return received, channels
 
 
 def one_run(case: str, seed: int) -> dict:
     """One launch of the case; its step median, the view's CPU and what the client received."""
     port = free_port() if case != "without" else None
-    watcher = Watcher(port) if case == "view_watched" else None
-    if watcher:
-        watcher.start()
+    client = None
+    if case == "view_watched":
+        client = subprocess.Popen([sys.executable, __file__, "--watch", str(port)], stdout=subprocess.PIPE, text=True,
+                                  preexec_fn=lambda: os.nice(19))  # fmt: skip
     summary = launch(LaunchSettings(fish=3, steps=300, seed=seed, view_port=port), quiet)
-    if watcher:
-        watcher.done.set()
-        watcher.join(5)
+    watched = json.loads(client.communicate(timeout=60)[0]) if client else {}
     return {
         "case": case,
         "seed": seed,
         "step_median_ms": summary["step_ms"]["median"],
         "step_p99_ms": summary["step_ms"]["p99"],
         "view_cpu_s": summary["cpu_s"].get("view"),
-        "client_messages": watcher.received if watcher else None,
-        "client_channels": watcher.channels if watcher else None,
+        **watched,
     }
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--rounds", type=int, default=7)
     parser.add_argument("--out", default=str(ROOT / "docs" / "runtime" / "bench_view.json"))
+    parser.add_argument("--watch", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.watch:  # the client process: until the view stops (the launch ends), then its counts
+        received, channels = asyncio.run(watch(args.watch, 40.0))
+        cpu = resource.getrusage(resource.RUSAGE_SELF)
+        print(json.dumps({"client_messages": received, "client_channels": channels,
+                          "client_cpu_s": round(cpu.ru_utime + cpu.ru_stime, 2)}))  # fmt: skip
+        return
     runs = []
     for r in range(args.rounds):
         for case in CASES:  # alternating, so that the machine's drift falls on every case alike
@@ -115,7 +117,7 @@ def main() -> None:
     results = {
         "date": date.today().isoformat(),
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}",
-        "command": "python benchmarks/bench_view.py" + (f" --rounds {args.rounds}" if args.rounds != 5 else ""),
+        "command": "python benchmarks/bench_view.py" + (f" --rounds {args.rounds}" if args.rounds != 7 else ""),
         "step_median_ms": medians,
         "ratio_unwatched": medians["view_unwatched"] / medians["without"],
         "ratio_watched": medians["view_watched"] / medians["without"],

@@ -7,20 +7,21 @@ observation values by the paper's names), `/fish/{id}/action` (index, name, CPG 
 `/fish/{id}/errors` and `/swarm/errors` (the formation errors of each step, simhub.metrics).
 Each message is logged at its own `stamp`, so one step's topics line up in a plot.
 
-Zenoh callbacks only queue the sample; this process's loop decodes, checks (the protocol's
-schemas: a malformed or foreign message is dropped and counted) and logs. Nothing is built for
-a topic no client subscribes to, and the scene is drawn at most `scene_max_hz` times a second
-of wall time (a lockstep run steps far faster than a viewer can watch; realtime 25 Hz is drawn whole).
+Zenoh callbacks only queue the sample; this process's loop, woken every 10 ms, decodes, checks
+(the protocol's schemas: a malformed or foreign message is dropped and counted) and logs. A
+sample is decoded only if it names a fish not advertised yet or a subscribed channel needs it,
+the scene is drawn at most `scene_max_hz` times a second of wall time (a lockstep run steps far
+faster than anyone can watch; realtime's 25 Hz is drawn whole), and `shoal view` runs at nice 10:
+a viewer must not slow the run it watches (docs/benchmarks.md, "The live view").
 """
 
 from __future__ import annotations
 
 import json
 import logging
-import queue
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -45,6 +46,8 @@ if TYPE_CHECKING:
 log = logging.getLogger("shoal.view")
 
 SWARM_ERRORS_TOPIC = "/swarm/errors"
+POLL_S = 0.01
+"""The loop looks at its queue this often when it is empty: one wake-up per 10 ms, not one per sample."""
 
 
 @dataclass(frozen=True)
@@ -288,14 +291,14 @@ class ViewNode:
     def __init__(self, view: LiveView, namespace: str) -> None:
         self.view = view
         self.keys = Keys(namespace)
-        self.inbox: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
+        self.inbox: deque[tuple[str, bytes]] = deque()
         self.rejects = RejectLog(log)
         self.unwatched = 0
         """Samples not decoded because no client needed them."""
 
     def on_sample(self, sample) -> None:
         """Zenoh callback: queue the key and payload, nothing else."""
-        self.inbox.put((str(sample.key_expr), sample.payload.to_bytes()))
+        self.inbox.append((str(sample.key_expr), sample.payload.to_bytes()))
 
     def handle(self, key: str, payload: bytes) -> None:
         """Decode and check one sample and hand it to the view; a bad one is counted and dropped."""
@@ -328,17 +331,13 @@ class ViewNode:
         else:
             self.view.on_action(msg)
 
-    def drain(self, timeout_s: float) -> int:
-        """Handle every queued sample, waiting up to timeout_s for the first; returns how many."""
+    def drain(self) -> int:
+        """Handle every queued sample, then draw a scene if one is due; returns how many samples."""
         n = 0
-        try:
-            item = self.inbox.get(timeout=timeout_s)
-            while True:
-                self.handle(*item)
-                n += 1
-                item = self.inbox.get_nowait()
-        except queue.Empty:
-            pass
+        inbox = self.inbox
+        while inbox:
+            self.handle(*inbox.popleft())
+            n += 1
         self.view.draw()  # a state skipped by the rate limit is drawn once it is due
         return n
 
@@ -372,7 +371,8 @@ def run_view(session, settings: ViewSettings, namespace: str = "shoal", stop: th
         print(f"serving {namespace} to Foxglove at ws://{settings.host}:{port}", flush=True)
         print("view ready", flush=True)
         while not stop.is_set():
-            node.drain(0.1)
+            if not node.drain():
+                stop.wait(POLL_S)
     finally:
         for s in subscribers:
             s.undeclare()

@@ -142,6 +142,7 @@ def test_shoal_view_serves_the_scene_and_each_fish_s_named_values_to_a_foxglove_
 
     with client_session(endpoint, "test") as session:  # a new fish's message is always checked: a bad one is counted
         session.put(Keys().obs(7), b'{"type": "shoal.FishObservation", "fish": "seven"}')
+        assert "malformed" in view.wait_line("dropped a message on shoal/fish/7/obs")
     assert view.popen.poll() is None
     assert view.stop() == 0
     stopped = view.wait_line("view stopped")
