@@ -41,6 +41,10 @@ FLUSH_S = 1.0
 CHUNK_BYTES = 4 << 20
 QUIET_S = 0.2
 """On stop, the recorder keeps writing until no sample has arrived for this long."""
+SHUTDOWN_S = 2.0
+"""From stop (SIGTERM) to exit at most this long: the file is finished first, then the session may take what is left."""
+FINISH_RESERVE_S = 0.6
+"""Of SHUTDOWN_S, kept for finishing the file and undeclaring (the quiet wait ends earlier if it must)."""
 _TYPE_PREFIX = b'{"type":"'
 _STAMP = re.compile(rb'"stamp":([-+0-9.eE]{1,32})')
 _NEIGHBOURS = re.compile(rb'"fish":(\d+).*"neighbours":\[(\d+),(\d+)\]')
@@ -85,7 +89,11 @@ class Recorder:
         self.meta = {k: str(v) for k, v in (meta or {}).items()}
         self.pending: deque[tuple[str, bytes, int]] = deque()
         self.counts: dict[str, int] = {}
+        """Messages written per topic, the drawn Foxglove topics included: they add up to `written + drawn`."""
         self.written = 0
+        """Messages received and written."""
+        self.drawn = 0
+        """Messages drawn from them for Foxglove (scene, transforms) and written."""
         self._schemas: dict[str, int] = {}
         self._channels: dict[tuple[str, str | None], int] = {}
         self._scenes = SceneEncoder()
@@ -159,6 +167,8 @@ class Recorder:
             return  # and just gets no drawing
         for topic, data in drawn:
             self._writer.add_message(self._foxglove_channel_id(topic), log_time_ns, data, publish_ns)
+            self.counts[topic] = self.counts.get(topic, 0) + 1
+            self.drawn += 1
 
     def drain(self) -> int:
         """Write everything queued so far; flush a chunk if the last flush is flush_s old. Returns how many."""
@@ -183,7 +193,13 @@ class Recorder:
                 pass
         self._writer.finish()
         self._stream.close()
-        return {"messages": self.written, "channels": len(self._channels), "by_key": dict(self.counts)}
+        return {
+            "messages": self.written + self.drawn,
+            "received": self.written,
+            "drawn": self.drawn,
+            "channels": len(self._channels),
+            "by_key": dict(self.counts),
+        }
 
 
 def run_recorder(
@@ -206,14 +222,19 @@ def run_recorder(
         while not stop.is_set():
             if not recorder.drain():
                 stop.wait(0.005)
-        quiet_since = time.monotonic()  # stopping: keep what is still on its way until the wire is quiet
-        while time.monotonic() - quiet_since < QUIET_S:
+        stopped = time.monotonic()
+        quiet_since = stopped  # stopping: keep what is still on its way until the wire is quiet, or time is up
+        while time.monotonic() - quiet_since < QUIET_S and time.monotonic() < stopped + SHUTDOWN_S - FINISH_RESERVE_S:
             if recorder.drain():
                 quiet_since = time.monotonic()
             time.sleep(0.005)
     finally:
-        for s in subscribers:
-            s.undeclare()
-        summary = recorder.finish()
-    log.info("recorded %d messages on %d channels to %s", summary["messages"], summary["channels"], path)
+        summary = recorder.finish()  # the file is whole before anything of Zenoh's can hang
+        undeclared = threading.Thread(target=lambda: [s.undeclare() for s in subscribers], daemon=True)
+        undeclared.start()
+        undeclared.join(timeout=0.3)
+    log.info(
+        "recorded %d messages (%d received, %d drawn for Foxglove) on %d channels to %s",
+        summary["messages"], summary["received"], summary["drawn"], summary["channels"], path,
+    )  # fmt: skip
     return summary

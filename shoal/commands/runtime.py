@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
+import os
 import sys
+import threading
 from pathlib import Path
 
 from shoal import __version__
@@ -309,6 +312,10 @@ def _meta(items: list[str] | None) -> dict[str, str]:
     return out
 
 
+SESSION_CLOSE_S = 0.8
+"""What `shoal record` gives the Zenoh session to close once the file is finished (within recorder.SHUTDOWN_S)."""
+
+
 def cmd_record(args: argparse.Namespace) -> int:
     """Record every message of the swarm to MCAP until stopped."""
     from replay.recorder import run_recorder
@@ -318,9 +325,21 @@ def cmd_record(args: argparse.Namespace) -> int:
     log_setup()
     stop = stop_event()
     meta = _meta(args.meta)
-    with client_session(args.connect, "shoal record", args.config) as session:
+    session = client_session(args.connect, "shoal record", args.config)
+    try:
         summary = run_recorder(session, args.output, args.namespace, args.keys, meta, stop)
-    print(f"recorded {summary['messages']} messages on {summary['channels']} channels to {args.output}", flush=True)
+    finally:
+        closed = threading.Thread(target=session.close, daemon=True)
+        closed.start()
+        closed.join(timeout=SESSION_CLOSE_S)  # the file is finished: a session close that hangs cannot keep it
+    print(
+        f"recorded {summary['messages']} messages ({summary['received']} received, {summary['drawn']} drawn for "
+        f"Foxglove) on {summary['channels']} channels to {args.output}",
+        flush=True,
+    )
+    if closed.is_alive():
+        logging.getLogger("shoal.record").warning("the Zenoh session did not close in %.1f s: exiting", SESSION_CLOSE_S)
+        os._exit(0)
     return 0
 
 
