@@ -33,7 +33,7 @@ from foxglove.messages import (
 )
 
 from simhub.actions import N_ACTIONS, action
-from simhub.config import ModelConfig, TaskConfig
+from simhub.config import BODY_LENGTH_CM, ModelConfig, TaskConfig
 
 SCENE_UPDATE = "foxglove.SceneUpdate"
 FRAME_TRANSFORM = "foxglove.FrameTransform"
@@ -43,7 +43,6 @@ SCHEMAS: dict[str, Schema] = {SCENE_TOPIC: SceneUpdate.get_schema(), TF_TOPIC: F
 """The SDK's schema (name, encoding 'protobuf', a FileDescriptorSet) of each Foxglove topic, by topic."""
 WORLD_FRAME = "world"
 POOL_FRAME = "pool"
-BODY_LENGTH_CM = 44.3
 """The robot's length (docs/model.md: the paper gives it); a fish is drawn as a box this long."""
 BODY_HEIGHT_CM = 5.0
 """How tall the box is drawn (the paper gives no height; only its top view matters)."""

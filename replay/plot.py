@@ -9,15 +9,15 @@ import numpy as np
 
 from replay.recording import Recording, read_recording, segment_episode, segments
 from simhub.actions import STEP_HZ
-from simhub.config import ModelConfig, TaskConfig
+from simhub.config import BODY_LENGTH_CM, ModelConfig, TaskConfig
 from simhub.errors import ShoalError
 from simhub.plot import figure_format, save_figure, shade_steady_window
 
 GIF_FRAMES = 120
 """Most frames an animation gets, evenly spaced over the recording."""
 GIF_FPS = 12
-BODY_CM = TaskConfig().body_width_cm
-"""A fish is drawn as an arrow one body width long along its heading, centred on its pose (as in the Foxglove scene)."""
+BODY_WIDTH_CM = TaskConfig().body_width_cm
+"""A body width (cm): the width of each fish as drawn."""
 CHANGE_LABEL = "membership or formation changed"
 
 
@@ -48,19 +48,41 @@ def fish_colours(states: list[dict]) -> dict:
 
 
 def draw_fish(ax, state: dict, colour: dict) -> list:
-    """Every fish of `state` as a body-long arrow along its heading with its id beside it; returns the artists."""
+    """Every fish of `state` at body size (BODY_LENGTH_CM x a body width) along its heading, a heading arrow past its
+    nose and its id, as the Foxglove scene draws it; returns the artists."""
+    import matplotlib.pyplot as plt
+
     artists = []
+    half_l, half_w = BODY_LENGTH_CM / 2, BODY_WIDTH_CM / 2
+    corners = np.array([[half_l, half_w], [half_l, -half_w], [-half_l, -half_w], [-half_l, half_w]])
     for f, (x, y), h in zip(state["fish"], state["xy_cm"], state["heading_rad"], strict=True):
-        dx, dy = BODY_CM * np.cos(h), BODY_CM * np.sin(h)
+        c, s = np.cos(h), np.sin(h)
+        body = corners @ np.array([[c, s], [-s, c]]) + (x, y)
+        artists.append(ax.add_patch(plt.Polygon(body, closed=True, color=colour[f], alpha=0.8, zorder=5)))
         artists.append(
-            ax.arrow(x - dx / 2, y - dy / 2, dx, dy, width=1.5, head_width=4.0, head_length=4.0,
-                     length_includes_head=True, color=colour[f], zorder=5)
+            ax.arrow(x, y, 0.85 * BODY_LENGTH_CM * c, 0.85 * BODY_LENGTH_CM * s, width=0.8, head_width=5.0,
+                     head_length=5.0, length_includes_head=True, color="k", zorder=6)
         )  # fmt: skip
         artists.append(
-            ax.annotate(str(f), (x, y), xytext=(5, 5), textcoords="offset points", color=colour[f], fontsize=9,
-                        fontweight="bold", zorder=6)
+            ax.annotate(str(f), (x, y), xytext=(6, 6), textcoords="offset points", color=colour[f], fontsize=9,
+                        fontweight="bold", zorder=7)
         )  # fmt: skip
     return artists
+
+
+def _links(ax, rec: Recording, state: dict) -> None:
+    """Each fish joined to the two neighbours it observed at `state`'s step (the scene's links), if recorded."""
+    where = {f: xy for f, xy in zip(state["fish"], state["xy_cm"], strict=True)}
+    drawn = False
+    for o in rec.of_type("shoal.FishObservation"):
+        if o.get("step") != state["step"] or o.get("fish") not in where:
+            continue
+        for j in o.get("neighbours", []):
+            if j in where:
+                (x0, y0), (x1, y1) = where[o["fish"]], where[j]
+                ax.plot([x0, x1], [y0, y1], color="tab:blue", lw=0.8, alpha=0.6, zorder=4,
+                        label=None if drawn else "observed neighbours")  # fmt: skip
+                drawn = True
 
 
 def _slots(ax, state: dict, colour: dict) -> None:
@@ -182,6 +204,7 @@ def plot_figure(rec: Recording, per_fish: bool = False, at_s: float | None = Non
     ax_pool.plot(*_circle_xy(here), "k--", lw=1, label=f"target circle R_C = {here['radius_cm']:.1f} cm")
     _trails(ax_pool, states, colour, k)
     draw_fish(ax_pool, shown, colour)
+    _links(ax_pool, rec, shown)
     _slots(ax_pool, shown, colour)
     ax_pool.legend(loc="upper right", fontsize=8)
     which = "the last state" if at_s is None else f"nearest {at_s:g} s"

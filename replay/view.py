@@ -283,6 +283,10 @@ class LiveView:
         return True
 
 
+INBOX_MAX = 10_000
+"""Samples the view holds unread before it drops the oldest: a view that falls behind loses the past, not memory."""
+
+
 class ViewNode:
     """The Zenoh side of `shoal view`: callbacks queue raw samples; `drain` checks them and feeds the LiveView."""
 
@@ -291,13 +295,17 @@ class ViewNode:
     def __init__(self, view: LiveView, namespace: str) -> None:
         self.view = view
         self.keys = Keys(namespace)
-        self.inbox: deque[tuple[str, bytes]] = deque()
+        self.inbox: deque[tuple[str, bytes]] = deque(maxlen=INBOX_MAX)
+        self.behind = 0
+        """Samples dropped unread because the inbox was full (the view fell behind)."""
         self.rejects = RejectLog(log)
         self.unwatched = 0
         """Samples not decoded because no client needed them."""
 
     def on_sample(self, sample) -> None:
-        """Zenoh callback: queue the key and payload, nothing else."""
+        """Zenoh callback: queue the key and payload, nothing else (the oldest goes if the inbox is full)."""
+        if len(self.inbox) == INBOX_MAX:
+            self.behind += 1
         self.inbox.append((str(sample.key_expr), sample.payload.to_bytes()))
 
     def handle(self, key: str, payload: bytes) -> None:
@@ -381,5 +389,6 @@ def run_view(session, settings: ViewSettings, namespace: str = "shoal", stop: th
         "logged": dict(node.view.counts),
         "refused": node.rejects.counts(),
         "unwatched": node.unwatched,
+        "behind": node.behind,
         "port": port,
     }

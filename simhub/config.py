@@ -15,6 +15,8 @@ from simhub.cpg import ZETA_R_PER_S, ZETA_X_PER_S
 from simhub.dynamics import ReferenceRobot, parse_dynamics
 from simhub.errors import ShoalError, require_choice, require_non_negative, require_positive
 
+BODY_LENGTH_CM = 44.3
+"""The robot's length nose to tail (docs/model.md): what the Foxglove scene and the plots draw."""
 MOTION_NOISE_DIRECTIONS = ("uniform", "along_heading")
 WALLS = ("clamp", "none")
 NEIGHBOURS = ("nearest", "ring")

@@ -2,12 +2,12 @@
 says, the pool at one time with ids and headings, GIF frames with both, and exactly the files asked for."""
 
 import subprocess
-from dataclasses import replace
 from pathlib import Path
 
 import matplotlib
 import numpy as np
 import pytest
+from msgspec.structs import replace
 from procs import SHOAL
 
 matplotlib.use("Agg")
@@ -16,10 +16,13 @@ from PIL import Image  # noqa: E402
 
 import replay.plot  # noqa: E402
 from agents.classical import ClassicalController  # noqa: E402
-from replay.plot import BODY_CM, CHANGE_LABEL, plot_figure, plot_recording, write_gif  # noqa: E402
+from replay.plot import CHANGE_LABEL, plot_figure, plot_recording, write_gif  # noqa: E402
 from replay.recording import Entry, Recording, read_recording, segment_episode  # noqa: E402
 from simhub.actions import STEP_HZ  # noqa: E402
-from simhub.config import ModelConfig  # noqa: E402
+from simhub.config import (
+    BODY_LENGTH_CM,  # noqa: E402
+    ModelConfig,  # noqa: E402
+)
 from simhub.errors import ShoalError  # noqa: E402
 from simhub.metrics import window_slice  # noqa: E402
 from simhub.swarm import SwarmSettings, SwarmSim  # noqa: E402
@@ -140,10 +143,15 @@ def test_at_draws_the_state_nearest_t_with_every_fish_id_and_heading(golden):
     state = golden.of_type("shoal.SwarmState")[38]
     assert sorted(t.get_text() for t in ax_pool.texts) == ["0", "1", "2", "3"]
     arrows = [p for p in ax_pool.patches if type(p).__name__ == "FancyArrow"]
-    assert len(arrows) == 4
-    for arrow, (x, y), h in zip(arrows, state["xy_cm"], state["heading_rad"], strict=True):
-        tip = np.array([x, y]) + BODY_CM / 2 * np.array([np.cos(h), np.sin(h)])  # the head, half a body ahead
+    bodies = [p for p in ax_pool.patches if type(p).__name__ == "Polygon"]
+    assert len(arrows) == len(bodies) == 4
+    for arrow, body, (x, y), h in zip(arrows, bodies, state["xy_cm"], state["heading_rad"], strict=True):
+        tip = np.array([x, y]) + 0.85 * BODY_LENGTH_CM * np.array([np.cos(h), np.sin(h)])  # past the nose
         assert np.min(np.linalg.norm(arrow.get_xy() - tip, axis=1)) < 1e-6
+        corners = body.get_xy()[:4]
+        sides = sorted(np.linalg.norm(corners - np.roll(corners, 1, axis=0), axis=1))
+        assert sides == pytest.approx([10.0, 10.0, BODY_LENGTH_CM, BODY_LENGTH_CM])  # the robot's size, as in Foxglove
+        assert np.allclose(corners.mean(axis=0), [x, y])
     assert "shown: step 38" in labelled(ax_err)
     plt.close(fig)
     with pytest.raises(ShoalError, match="outside the recording"):

@@ -203,3 +203,16 @@ def test_an_unwatched_view_advertises_every_fish_and_decodes_only_their_first_me
     assert {f"/fish/{f}/{w}" for f in range(4) for w in ("obs", "action", "errors")} <= set(node.view.channels)
     assert node.view.counts == {} and node.rejects.total == 0
     assert node.unwatched == len(entries) - 4  # only the first message naming each fish was decoded
+
+
+def test_a_view_that_falls_behind_drops_the_oldest_samples_and_counts_them():
+    from replay.view import INBOX_MAX, ViewNode
+
+    class Sample:
+        def __init__(self, i):
+            self.key_expr, self.payload = f"shoal/fish/{i % 3}/obs", type("P", (), {"to_bytes": lambda s: b"{}"})()
+
+    node = ViewNode(None, "shoal")  # the inbox alone: no server, no session
+    for i in range(INBOX_MAX + 25):
+        node.on_sample(Sample(i))
+    assert len(node.inbox) == INBOX_MAX and node.behind == 25
