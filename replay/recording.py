@@ -125,9 +125,9 @@ def read_recording(path: str | Path, allow_truncated: bool = False) -> Recording
 
 def readable_versions() -> set[int]:
     """The protocol versions whose recordings this shoal reads (their messages have today's fields)."""
-    from simhub.wire.messages import PROTOCOL_VERSION
+    from simhub.wire.messages import READABLE_VERSIONS
 
-    return {PROTOCOL_VERSION}
+    return set(READABLE_VERSIONS)
 
 
 def check_versions(path, messages: list[dict], what: str) -> None:

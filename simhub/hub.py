@@ -17,9 +17,10 @@ import queue
 import threading
 import time
 from array import array
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
+from msgspec.structs import replace
 
 from simhub.actions import STEP_HZ
 from simhub.camera import CameraError

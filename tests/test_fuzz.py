@@ -13,7 +13,7 @@ from replay.recorder import Recorder
 from simhub.hub import HubInbox
 from simhub.wire.cpg import cpg_parameters
 from simhub.wire.keys import Keys
-from simhub.wire.messages import MESSAGE_TYPES, CameraFrame, FishAction, FishObservation
+from simhub.wire.messages import MESSAGE_TYPES, PROTOCOL_VERSION, CameraFrame, FishAction, FishObservation
 from simhub.wire.schema import MessageError
 from simhub.wire.session import RejectLog
 from tracker.node import TrackerNode
@@ -61,7 +61,12 @@ payloads = st.one_of(
         lambda k, f, v: mutate(VALID[k], f, v), st.sampled_from(sorted(VALID)), st.text(max_size=10), json_values
     ),
     st.builds(lambda n: json.dumps({**VALID["obs"], "values": [0.0] * n}).encode(), st.integers(0, 5000)),
-    st.builds(lambda t: json.dumps({"type": t, "version": 1}).encode(), st.sampled_from(sorted(MESSAGE_TYPES))),
+    st.builds(
+        lambda t, v: json.dumps({"type": t, "version": v}).encode(),
+        st.sampled_from(sorted(MESSAGE_TYPES)),
+        st.sampled_from([PROTOCOL_VERSION, PROTOCOL_VERSION - 1]),  # today's with no fields, and the previous version
+    ),
+    st.sampled_from([json.dumps({**v, "version": PROTOCOL_VERSION - 1}).encode() for v in VALID.values()]),
 )
 
 
@@ -139,4 +144,4 @@ def test_the_recorder_writes_any_payload_raw(tmp_path_factory, payload):
     recorder.write("shoal/fish/1/action", payload, 1)
     recorder.write("shoal/swarm/state", payload, 2)
     summary = recorder.finish()
-    assert summary["messages"] == 2
+    assert summary["received"] == 2 and summary["messages"] == 2 + summary["drawn"]

@@ -9,12 +9,12 @@ import threading
 import time
 from pathlib import Path
 
+import jsonschema
 import pytest
 from mcap.reader import make_reader
 from mcap.writer import Writer
 from procs import SHOAL
 
-from replay.foxglove import SCENE_UPDATE
 from replay.info import info
 from replay.recording import read_recording
 from replay.verify import verify
@@ -32,7 +32,7 @@ def test_a_golden_recording_verifies_bit_for_bit(path):
     verdict = verify(path)
     assert verdict.ok, verdict.first_divergence
     fish = 3 if path == CLASSICAL else 4
-    assert verdict.checked == {"actions": 100 * fish, "states": 101, "observations": 100 * fish}
+    assert verdict.checked == {"actions": 100 * fish, "links": 100 * fish, "states": 101, "observations": 100 * fish}
 
 
 def test_a_deliberate_change_to_the_observation_code_makes_verify_fail(monkeypatch):
@@ -78,13 +78,16 @@ def test_every_channel_carries_its_json_schema_and_every_message_fits_it():
         assert summary is not None and summary.statistics.message_count > 0
         for channel in summary.channels.values():
             schema = summary.schemas[channel.schema_id]
-            if schema.name == SCENE_UPDATE:
-                continue  # the golden files predate the SDK's scene: tests/test_scene.py checks a fresh recording's
+            if channel.message_encoding != "json":
+                continue  # Foxglove's scene and transform (protobuf): tests/test_scene.py checks them
             assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
             assert json.loads(schema.data) == MESSAGE_TYPES[schema.name].json_schema()
-        for schema, _channel, message in reader.iter_messages():
-            if schema.name != SCENE_UPDATE:
-                json.loads(message.data)  # a plain JSON library reads every shoal message
+        validators: dict[int, jsonschema.Draft202012Validator] = {}
+        for schema, channel, message in reader.iter_messages():
+            if channel.message_encoding == "json":
+                data = json.loads(message.data)  # a plain JSON library reads every shoal message
+                check = validators.setdefault(schema.id, jsonschema.Draft202012Validator(json.loads(schema.data)))
+                check.validate(data)  # a maintained validator: each message fits the schema its channel carries
                 assert decode_any(message.data).TYPE == schema.name
             assert message.publish_time > 0 and message.log_time > 0
         metadata = {m.name: m.metadata for m in reader.iter_metadata()}
@@ -114,7 +117,9 @@ def _rewrite(src: Path, dst: Path, change) -> None:
             if channel.id not in ids:
                 sid = writer.register_schema(schema.name, schema.encoding, schema.data)
                 ids[channel.id] = writer.register_channel(channel.topic, channel.message_encoding, sid)
-            data = json.dumps(change(schema.name, json.loads(message.data))).encode()
+            data = message.data  # Foxglove's protobuf channels are copied as they are
+            if channel.message_encoding == "json":
+                data = json.dumps(change(schema.name, json.loads(message.data))).encode()
             writer.add_message(ids[channel.id], message.log_time, data, message.publish_time)
         for m in reader.iter_metadata():
             writer.add_metadata(m.name, m.metadata)

@@ -1,399 +1,407 @@
-"""The typed, versioned messages of the wire contract and their JSON Schemas (draft 2020-12).
+"""The typed, versioned messages of the wire contract: msgspec Structs whose constraints are the checks.
 
-Every message is a JSON object with "type" and "version". Its JSON Schema is the one source of
-truth: `decode` checks a payload against the same schema that `json_schema` exports, so what a
-recording's channel declares is what the code accepts (simhub.wire.schema compiles the check).
-docs/protocol.md describes every field.
+Every message is a JSON object with "type" (the Struct's tag) and "version". Each field's type
+carries its bounds (`msgspec.Meta`), so one declaration is both what `decode` enforces and what
+`json_schema` exports: a recording's channel declares exactly what the code accepts.
+docs/protocol.md describes every field and the versions.
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+import math
 from pathlib import Path
-from typing import ClassVar
+from typing import Annotated, Any, ClassVar, Literal, get_args
+
+import msgspec
+from msgspec import UNSET, Meta, Struct
+from msgspec.structs import asdict, force_setattr
 
 from simhub.actions import N_ACTIONS
 from simhub.errors import ShoalError
 from simhub.observation import OBS_FIELDS, OBS_LAYOUT_VERSION, OBS_SIZE
 from simhub.wire.cpg import SAFE_STOP
-from simhub.wire.schema import MAX_FISH, MessageError, array, compile_schema, integer, number, parse
+from simhub.wire.schema import MAX_FISH, MessageError, check_size, refusal
 
-PROTOCOL_VERSION = 1
-"""Bumped when any message changes incompatibly."""
-ACTION_SOURCES = ("policy", "watchdog")
-MODES = ("lockstep", "realtime")
-HUB_PHASES = ("waiting", "running", "done")
+PROTOCOL_VERSION = 2
+"""Bumped when the bytes of any message change (2: msgspec's encoding; the fields are version 1's)."""
+READABLE_VERSIONS = (1, PROTOCOL_VERSION)
+"""Versions `from_dict` reads (recordings, files): version 1 has today's fields. The live wire (`decode`) takes
+PROTOCOL_VERSION only."""
+MAX_STAMP_S = 1e12
+"""The latest stamp a message may carry, s since the epoch (finite, and exact when sent as an integer)."""
+MAX_HZ = 1e6
+"""The highest control rate a hub status may report."""
+
+Mode = Literal["lockstep", "realtime"]
+Source = Literal["policy", "watchdog"]
+Phase = Literal["waiting", "running", "done"]
+TrackStatus = Literal["tracking", "coasting", "lost"]
+MODES: tuple[str, ...] = get_args(Mode)
+ACTION_SOURCES: tuple[str, ...] = get_args(Source)
+HUB_PHASES: tuple[str, ...] = get_args(Phase)
+TRACK_STATUS: tuple[str, ...] = get_args(TrackStatus)
+
+# --- field types: a type and its bounds, each with the description its schema shows -----------------------
+FishId = Annotated[int, Meta(ge=0, le=2**31 - 1, description="fish id")]
+Stamp = Annotated[float, Meta(ge=0, le=MAX_STAMP_S, description="wall-clock time of publication, s since the epoch")]
+Step = Annotated[int, Meta(ge=0, description="control step index (1/25 s each) of the run")]
+Seed = Annotated[int, Meta(ge=0, le=2**63 - 1, description="seed of the run")]
+Coord = Annotated[float, Meta(ge=-1e6, le=1e6, description="cm in the pool frame")]
+Angle = Annotated[float, Meta(ge=-1e3, le=1e3, description="rad")]
+ActionIndex = Annotated[int, Meta(ge=SAFE_STOP, le=N_ACTIONS - 1)]
+XY = Annotated[list[Coord], Meta(min_length=2, max_length=2, description="x, y")]
+FishIds = Annotated[list[FishId], Meta(max_length=MAX_FISH)]
+XYs = Annotated[list[XY], Meta(max_length=MAX_FISH)]
+Angles = Annotated[list[Angle], Meta(max_length=MAX_FISH)]
+Slots = Annotated[
+    list[Angle] | None,
+    Meta(description="one slot angle per fish in id order (rad, CCW from +x); null = equal spacing for the live fish"),
+]
+Radius = Annotated[float, Meta(gt=0, le=1e4, description="target radius R_C in cm")]
+FormationName = Annotated[str, Meta(max_length=64, description="preset name or 'custom'")]
+Amplitudes = Annotated[list[Annotated[float, Meta(ge=0, le=10)]], Meta(min_length=3, max_length=3)]
+Offsets = Annotated[list[Annotated[float, Meta(ge=-10, le=10)]], Meta(min_length=3, max_length=3)]
+Values = Annotated[
+    list[Annotated[float, Meta(ge=-1e6, le=1e6, description="cm or rad, see field order")]],
+    Meta(min_length=OBS_SIZE, max_length=OBS_SIZE, description="the observation in the order " + ", ".join(OBS_FIELDS)),
+]
+Neighbours = Annotated[
+    list[FishId], Meta(min_length=2, max_length=2, description="ids of the two neighbours j, k the values refer to")
+]
+Covariance = Annotated[
+    list[Annotated[float, Meta(ge=-1e12, le=1e12, description="cm^2")]],
+    Meta(min_length=3, max_length=3, description="xx, xy, yy"),
+]
 
 
-# --- schema pieces ----------------------------------------------------------------------------
-_FISH_ID = integer("fish id", minimum=0, maximum=2**31 - 1)
-_STAMP = number("wall-clock time of publication, seconds since the Unix epoch", minimum=0)
-_STEP = integer("control step index (1/25 s each) of the run", minimum=0)
-_COORD = number("cm in the pool frame", minimum=-1e6, maximum=1e6)
-_ANGLE = number("rad", minimum=-1e3, maximum=1e3)
-
-_FORMATION_FIELDS = {
-    "centre_cm": array(_COORD, "target circle centre (x, y) in cm", 2, 2),
-    "radius_cm": number("target radius R_C in cm", exclusiveMinimum=0, maximum=1e4),
-    "slots_rad": {
-        "type": ["array", "null"],
-        "items": _ANGLE,
-        "minItems": 2,
-        "maxItems": MAX_FISH,
-        "description": "one slot angle per fish in id order (rad, CCW from +x); null = equal spacing for the live fish",
-    },
-    "name": {"type": "string", "maxLength": 64, "description": "preset name or 'custom'"},
-}
-
-
-class Message:
-    """Base of every message type: a frozen dataclass with a JSON Schema and a name on the wire."""
+class Message(Struct, frozen=True, forbid_unknown_fields=True, tag_field="type", kw_only=True):
+    """Base of every message type: a frozen Struct tagged with its name on the wire ("type")."""
 
     TYPE: ClassVar[str]
-    FIELDS: ClassVar[dict[str, dict]]
-    DESCRIPTION: ClassVar[str]
+    """The name on the wire, e.g. "shoal.FishAction" (the Struct's tag)."""
+    FIELDS: ClassVar[tuple[str, ...]]
+    """The message's own fields in order (without "type" and "version")."""
+    _decoder: ClassVar[msgspec.json.Decoder]
+
+    version: Literal[PROTOCOL_VERSION] = PROTOCOL_VERSION  # type: ignore[valid-type]
+    """Required on the wire: `decode` checks it (with "type") before the fields; a constructor fills it in."""
 
     @classmethod
     def json_schema(cls) -> dict:
-        """The JSON Schema (draft 2020-12) of this message type."""
+        """The JSON Schema (draft 2020-12) of this message type, generated from the Struct."""
+        generated = msgspec.json.schema(cls)
+        body = _inline(generated, generated.get("$defs", {}))
+        properties = {k: v for k, v in body["properties"].items() if k not in ("type", "version")}
         return {
             "$schema": "https://json-schema.org/draft/2020-12/schema",
             "$id": f"https://shoal.invalid/schemas/{cls.TYPE}/v{PROTOCOL_VERSION}",
             "title": cls.TYPE,
-            "description": cls.DESCRIPTION,
+            "description": body.get("description", ""),
             "type": "object",
-            "properties": {
-                "type": {"const": cls.TYPE},
-                "version": {"const": PROTOCOL_VERSION},
-                **cls.FIELDS,
-            },
-            "required": ["type", "version", *cls.FIELDS],
+            "properties": {"type": {"const": cls.TYPE}, "version": {"const": PROTOCOL_VERSION}, **properties},
+            "required": ["type", "version", *properties],
             "additionalProperties": False,
         }
 
     def to_dict(self) -> dict:
         """The message as a plain JSON-ready dict."""
-        out = {"type": self.TYPE, "version": PROTOCOL_VERSION}
+        out: dict = {"type": self.TYPE, "version": PROTOCOL_VERSION}
         for name in self.FIELDS:
             out[name] = getattr(self, name)
         return out
 
     def encode(self) -> bytes:
-        """Compact JSON bytes; floats round-trip exactly (repr), NaN and infinities are refused."""
-        try:
-            return json.dumps(self.to_dict(), separators=(",", ":"), allow_nan=False).encode()
-        except ValueError as e:
-            raise ShoalError(f"{self.TYPE} has a non-finite number and cannot be sent: {e}") from None
+        """Compact JSON bytes; floats round-trip exactly (shortest repr), NaN and infinities are refused."""
+        out = _ENCODER.encode(self)
+        if b"null" in out and not _finite(self.to_dict()):  # msgspec writes a non-finite float as null
+            raise ShoalError(f"{self.TYPE} has a non-finite number and cannot be sent")
+        return out
 
     @classmethod
     def decode(cls, payload: bytes | bytearray | memoryview | str) -> Message:
         """The message in `payload`, or MessageError naming why it is refused."""
-        data = parse(payload)
-        kind = data.get("type")
+        kind, version = _envelope(payload)
         if kind != cls.TYPE:
-            raise MessageError("type", f"expected type {cls.TYPE!r}, got {str(kind)[:40]!r}")
-        return cls.from_dict(data)
+            raise MessageError("type", f"expected type {cls.TYPE!r}, got {_shown(kind)!r}")
+        _check_version(cls.TYPE, version, (PROTOCOL_VERSION,))
+        return _checked(cls._decoder.decode, payload)
 
     @classmethod
     def from_dict(cls, data: dict) -> Message:
-        """The message in an already-parsed dict, checked against the schema."""
-        if data.get("version") != PROTOCOL_VERSION:
-            raise MessageError(
-                "version", f"{cls.TYPE} version must be {PROTOCOL_VERSION}, got {str(data.get('version'))[:20]!r}"
-            )
-        checker = cls.__dict__.get("_checker")
-        if checker is None:
-            checker = compile_schema(cls.json_schema())
-            cls._checker = checker  # type: ignore[attr-defined]
-        checker(data, "$")
-        return cls(**{name: data[name] for name in cls.FIELDS})  # type: ignore[call-arg]
+        """The message in an already-parsed dict (a recording's, a file's): any of READABLE_VERSIONS."""
+        if not isinstance(data, dict):
+            raise MessageError("json", f"expected a JSON object, got {type(data).__name__}")
+        if data.get("type") != cls.TYPE:
+            raise MessageError("type", f"expected type {cls.TYPE!r}, got {str(data.get('type'))[:40]!r}")
+        version = data.get("version", UNSET)
+        _check_version(cls.TYPE, version, READABLE_VERSIONS)
+        if version != PROTOCOL_VERSION:
+            data = {**data, "version": PROTOCOL_VERSION}
+        return _checked(lambda d: msgspec.convert(d, cls), data)
+
+
+def _plain(message: Message, name: str) -> None:
+    """Hold a decoded nested Struct (or a list of them) as plain dicts: callers index it like any JSON object."""
+    value = getattr(message, name)
+    if isinstance(value, Struct):
+        force_setattr(message, name, asdict(value))
+    elif isinstance(value, list) and value and isinstance(value[0], Struct):
+        force_setattr(message, name, [asdict(v) for v in value])
 
 
 # --- the message types ------------------------------------------------------------------------
-@dataclass(frozen=True)
-class FishObservation(Message):
-    """One fish's observation at one step, as the simulation hub or the tracker computed it."""
+class FishObservation(Message, tag="shoal.FishObservation"):
+    """Hub or tracker to fish: the 11 observation values of one step."""
 
-    TYPE: ClassVar[str] = "shoal.FishObservation"
-    DESCRIPTION: ClassVar[str] = "Hub or tracker to fish: the 11 observation values of one step."
-    FIELDS: ClassVar[dict[str, dict]] = {
-        "fish": _FISH_ID,
-        "step": _STEP,
-        "stamp": _STAMP,
-        "layout": {"const": OBS_LAYOUT_VERSION, "description": "observation layout version"},
-        "values": array(
-            number("cm or rad, see field order", minimum=-1e6, maximum=1e6),
-            "the observation in the order " + ", ".join(OBS_FIELDS),
-            OBS_SIZE,
-            OBS_SIZE,
-        ),
-        "neighbours": array(_FISH_ID, "ids of the two neighbours j, k the values refer to", 2, 2),
-    }
-
-    fish: int
-    step: int
-    stamp: float
-    layout: int
-    values: list[float]
-    neighbours: list[int]
+    fish: FishId
+    step: Annotated[Step, Meta(description="the step it belongs to; the answer carries the same number")]
+    stamp: Stamp
+    layout: Annotated[Literal[OBS_LAYOUT_VERSION], Meta(description="observation layout version")]  # type: ignore[valid-type]
+    values: Values
+    neighbours: Neighbours
 
 
-_CPG_FIELDS = {
-    "amplitude_rad": array(number("rad", minimum=0, maximum=10), "R_1..3, joint swing amplitudes", 3, 3),
-    "offset_rad": array(number("rad", minimum=-10, maximum=10), "X_1..3, joint offsets (+ bends left)", 3, 3),
-    "frequency_hz": number("f, joint swing frequency", minimum=0, maximum=100),
-}
+# The nested objects (CPG parameters, a state's formation, detections) are Structs so that msgspec checks them
+# like the rest; a decoded message holds them as plain dicts (`_plain`), as callers and constructors use them.
+class CpgParameters(Struct, frozen=True, forbid_unknown_fields=True):
+    """The CPG parameters of the action."""
+
+    amplitude_rad: Annotated[Amplitudes, Meta(description="R_1..3, joint swing amplitudes, rad")]
+    offset_rad: Annotated[Offsets, Meta(description="X_1..3, joint offsets (+ bends left), rad")]
+    frequency_hz: Annotated[float, Meta(ge=0, le=100, description="f, joint swing frequency")]
 
 
-@dataclass(frozen=True)
-class FishAction(Message):
-    """A fish's CPG action answering the observation of one step (or the watchdog's safe stop)."""
+class FishAction(Message, tag="shoal.FishAction"):
+    """Fish to hub: the action index and its CPG parameters answering one observation step."""
 
-    TYPE: ClassVar[str] = "shoal.FishAction"
-    DESCRIPTION: ClassVar[str] = "Fish to hub: the action index and its CPG parameters answering one observation step."
-    FIELDS: ClassVar[dict[str, dict]] = {
-        "fish": _FISH_ID,
-        "step": integer("the observation step this answers; -1 if none was seen yet", minimum=-1),
-        "stamp": _STAMP,
-        "action": integer(
-            f"action index 0..{N_ACTIONS - 1} (Table I), or -1 = safe stop (CPG amplitude 0)",
-            minimum=SAFE_STOP,
-            maximum=N_ACTIONS - 1,
-        ),
-        "cpg": {
-            "type": "object",
-            "description": "the CPG parameters of the action",
-            "properties": _CPG_FIELDS,
-            "required": list(_CPG_FIELDS),
-            "additionalProperties": False,
-        },
-        "source": {"enum": list(ACTION_SOURCES), "description": "'policy', or 'watchdog' for a safe stop"},
-    }
+    fish: FishId
+    step: Annotated[int, Meta(ge=-1, description="the observation step this answers; -1 if none was seen yet")]
+    stamp: Stamp
+    action: Annotated[
+        ActionIndex, Meta(description=f"action index 0..{N_ACTIONS - 1} (Table I), or -1 = safe stop (CPG amplitude 0)")
+    ]
+    cpg: CpgParameters
+    """A dict once decoded; simhub.wire.cpg checks it is Table I's for the action."""
+    source: Annotated[Source, Meta(description="'policy', or 'watchdog' for a safe stop")]
 
-    fish: int
-    step: int
-    stamp: float
-    action: int
-    cpg: dict
-    source: str
+    def __post_init__(self) -> None:
+        _plain(self, "cpg")
 
 
-@dataclass(frozen=True)
-class FormationMessage(Message):
-    """The formation in force: circle centre and radius, and the slots (or equal spacing)."""
+class FormationMessage(Message, tag="shoal.Formation"):
+    """The formation in force; publishing one on the formation key changes it."""
 
-    TYPE: ClassVar[str] = "shoal.Formation"
-    DESCRIPTION: ClassVar[str] = "The formation in force; publishing one on the formation key changes it."
-    FIELDS: ClassVar[dict[str, dict]] = {"stamp": _STAMP, **_FORMATION_FIELDS}
-
-    stamp: float
-    centre_cm: list[float]
-    radius_cm: float
-    slots_rad: list[float] | None
-    name: str
+    stamp: Stamp
+    centre_cm: Annotated[XY, Meta(description="target circle centre (x, y) in cm")]
+    radius_cm: Radius
+    slots_rad: Slots
+    name: FormationName
 
 
-@dataclass(frozen=True)
-class SwarmState(Message):
-    """Every fish's true pose at one step, the action applied to it at that step, and the formation."""
+class FormationSpec(Struct, frozen=True, forbid_unknown_fields=True):
+    """The formation in force; slots_rad resolved for these fish."""
 
-    TYPE: ClassVar[str] = "shoal.SwarmState"
-    DESCRIPTION: ClassVar[str] = (
-        "Hub to all: true poses at step k, the actions applied at k (null after the last step), and the formation."
-    )
-    FIELDS: ClassVar[dict[str, dict]] = {
-        "step": _STEP,
-        "stamp": _STAMP,
-        "seed": integer("seed of the run", minimum=0, maximum=2**63 - 1),
-        "mode": {"enum": list(MODES)},
-        "fish": array(_FISH_ID, "fish ids, in the order of the arrays below", 0, MAX_FISH),
-        "xy_cm": array(array(_COORD, "x, y", 2, 2), "true positions in cm", 0, MAX_FISH),
-        "heading_rad": array(_ANGLE, "true headings in rad (CCW from +x)", 0, MAX_FISH),
-        "action": {
-            "type": ["array", "null"],
-            "items": {"type": "integer", "minimum": SAFE_STOP, "maximum": N_ACTIONS - 1},
-            "maxItems": MAX_FISH,
-            "description": "action applied to each fish at this step (-1 = safe stop); null at the final step",
-        },
-        "late": array(_FISH_ID, "fish whose action missed the step and got the safe stop", 0, MAX_FISH),
-        "formation": {
-            "type": "object",
-            "properties": _FORMATION_FIELDS,
-            "required": list(_FORMATION_FIELDS),
-            "additionalProperties": False,
-            "description": "the formation in force; slots_rad resolved for these fish",
-        },
-    }
-
-    step: int
-    stamp: float
-    seed: int
-    mode: str
-    fish: list[int]
-    xy_cm: list[list[float]]
-    heading_rad: list[float]
-    action: list[int] | None
-    late: list[int]
-    formation: dict
+    centre_cm: Annotated[XY, Meta(description="target circle centre (x, y) in cm")]
+    radius_cm: Radius
+    slots_rad: Slots
+    name: FormationName
 
 
-@dataclass(frozen=True)
-class HubStatus(Message):
-    """What the hub is doing: its run parameters, members, and what it refused."""
+class SwarmState(Message, tag="shoal.SwarmState"):
+    """Hub to all: true poses at step k, the actions applied at k (null after the last step), and the formation."""
 
-    TYPE: ClassVar[str] = "shoal.HubStatus"
-    DESCRIPTION: ClassVar[str] = "Hub to all, once a second and on change: run parameters, members, rejections."
-    FIELDS: ClassVar[dict[str, dict]] = {
-        "stamp": _STAMP,
-        "phase": {"enum": list(HUB_PHASES)},
-        "mode": {"enum": list(MODES)},
-        "seed": integer("seed of the run", minimum=0, maximum=2**63 - 1),
-        "step": _STEP,
-        "hz": number("control rate", exclusiveMinimum=0),
-        "dynamics": {"type": "string", "maxLength": 1024},
-        "fish": array(_FISH_ID, "fish in the pool", 0, MAX_FISH),
-        "rejected": {
-            "type": "object",
-            "additionalProperties": {"type": "integer", "minimum": 0},
-            "description": "messages refused so far, by reason",
-        },
-        "shoal_version": {"type": "string", "maxLength": 64},
-    }
+    step: Step
+    stamp: Stamp
+    seed: Seed
+    mode: Mode
+    fish: Annotated[FishIds, Meta(description="fish ids, in the order of the arrays below")]
+    xy_cm: Annotated[XYs, Meta(description="true positions in cm")]
+    heading_rad: Annotated[Angles, Meta(description="true headings in rad (CCW from +x)")]
+    action: Annotated[
+        Annotated[list[ActionIndex], Meta(max_length=MAX_FISH)] | None,
+        Meta(description="action applied to each fish at this step (-1 = safe stop); null at the final step"),
+    ]
+    late: Annotated[FishIds, Meta(description="fish whose action missed the step and got the safe stop")]
+    formation: FormationSpec
 
-    stamp: float
-    phase: str
-    mode: str
-    seed: int
-    step: int
-    hz: float
-    dynamics: str
-    fish: list[int]
-    rejected: dict
-    shoal_version: str
+    def __post_init__(self) -> None:
+        _plain(self, "formation")
 
 
-@dataclass(frozen=True)
-class LivelinessChange(Message):
-    """A liveliness token appearing or disappearing, as the recorder writes it (tokens carry no payload)."""
+class HubStatus(Message, tag="shoal.HubStatus"):
+    """Hub to all, once a second and on change: run parameters, members, rejections."""
 
-    TYPE: ClassVar[str] = "shoal.Liveliness"
-    DESCRIPTION: ClassVar[str] = "Recorder only: a liveliness token under the namespace appeared (alive) or went away."
-    FIELDS: ClassVar[dict[str, dict]] = {
-        "stamp": _STAMP,
-        "key": {"type": "string", "maxLength": 256, "description": "the token's key expression"},
-        "alive": {"type": "boolean", "description": "true when it appeared, false when it went away"},
-    }
-
-    stamp: float
-    key: str
-    alive: bool
+    stamp: Stamp
+    phase: Phase
+    mode: Mode
+    seed: Seed
+    step: Step
+    hz: Annotated[float, Meta(gt=0, le=MAX_HZ, description="control rate")]
+    dynamics: Annotated[str, Meta(max_length=1024)]
+    fish: Annotated[FishIds, Meta(description="fish in the pool")]
+    rejected: Annotated[dict[str, Annotated[int, Meta(ge=0)]], Meta(description="messages refused so far, by reason")]
+    shoal_version: Annotated[str, Meta(max_length=64)]
 
 
-_DETECTION = {
-    "type": "object",
-    "properties": {
-        "x_cm": _COORD,
-        "y_cm": _COORD,
-        "heading_rad": {"type": ["number", "null"], "minimum": -1e3, "maximum": 1e3, "description": "rad, or null"},
-        "confidence": number("detector confidence", minimum=0, maximum=1),
-    },
-    "required": ["x_cm", "y_cm", "heading_rad", "confidence"],
-    "additionalProperties": False,
-    "description": "one unlabelled detection in the pool frame",
-}
+class LivelinessChange(Message, tag="shoal.Liveliness"):
+    """Recorder only: a liveliness token under the namespace appeared (alive) or went away."""
+
+    stamp: Stamp
+    key: Annotated[str, Meta(max_length=256, description="the token's key expression")]
+    alive: Annotated[bool, Meta(description="true when it appeared, false when it went away")]
 
 
-@dataclass(frozen=True)
-class CameraFrame(Message):
-    """One overhead-camera frame's unlabelled detections."""
+class Detection(Struct, frozen=True, forbid_unknown_fields=True):
+    """One unlabelled detection in the pool frame."""
 
-    TYPE: ClassVar[str] = "shoal.CameraFrame"
-    DESCRIPTION: ClassVar[str] = "Camera (or the hub's simulated camera) to tracker: the detections of one frame."
-    FIELDS: ClassVar[dict[str, dict]] = {
-        "frame": integer("frame index; the simulated camera uses the control step", minimum=0),
-        "stamp": _STAMP,
-        "detections": array(_DETECTION, "unlabelled detections, in no particular order", 0, MAX_FISH),
-    }
-
-    frame: int
-    stamp: float
-    detections: list[dict]
+    x_cm: Coord
+    y_cm: Coord
+    heading_rad: Annotated[Angle | None, Meta(description="rad, or null")]
+    confidence: Annotated[float, Meta(ge=0, le=1, description="detector confidence")]
 
 
-@dataclass(frozen=True)
-class StartPoses(Message):
-    """Where fish enter the pool: the tracker seeds a track for each at its pose (start-up, joins)."""
+class CameraFrame(Message, tag="shoal.CameraFrame"):
+    """Camera (or the hub's simulated camera) to tracker: the detections of one frame."""
 
-    TYPE: ClassVar[str] = "shoal.StartPoses"
-    DESCRIPTION: ClassVar[str] = "Hub (or an operator) to tracker: known poses of fish entering the pool at a step."
-    FIELDS: ClassVar[dict[str, dict]] = {
-        "step": _STEP,
-        "stamp": _STAMP,
-        "fish": array(_FISH_ID, "fish ids", 0, MAX_FISH),
-        "xy_cm": array(array(_COORD, "x, y", 2, 2), "positions in cm", 0, MAX_FISH),
-        "heading_rad": array(_ANGLE, "headings in rad", 0, MAX_FISH),
-    }
+    frame: Annotated[int, Meta(ge=0, description="frame index; the simulated camera uses the control step")]
+    stamp: Stamp
+    detections: Annotated[
+        list[Detection], Meta(max_length=MAX_FISH, description="unlabelled detections, in no particular order")
+    ]
 
-    step: int
-    stamp: float
-    fish: list[int]
-    xy_cm: list[list[float]]
-    heading_rad: list[float]
+    def __post_init__(self) -> None:
+        _plain(self, "detections")
 
 
-TRACK_STATUS = ("tracking", "coasting", "lost")
+class StartPoses(Message, tag="shoal.StartPoses"):
+    """Hub (or an operator) to tracker: known poses of fish entering the pool at a step."""
+
+    step: Step
+    stamp: Stamp
+    fish: Annotated[FishIds, Meta(description="fish ids")]
+    xy_cm: Annotated[XYs, Meta(description="positions in cm")]
+    heading_rad: Annotated[Angles, Meta(description="headings in rad")]
 
 
-@dataclass(frozen=True)
-class TrackedPoses(Message):
-    """The tracker's filtered pose of every fish it tracks, for one frame."""
+class TrackedPoses(Message, tag="shoal.TrackedPoses"):
+    """Tracker to all: filtered poses, speeds, position covariances and status of one frame."""
 
-    TYPE: ClassVar[str] = "shoal.TrackedPoses"
-    DESCRIPTION: ClassVar[str] = "Tracker to all: filtered poses, speeds, position covariances and status of one frame."
-    FIELDS: ClassVar[dict[str, dict]] = {
-        "frame": integer("the camera frame these poses are for", minimum=0),
-        "stamp": _STAMP,
-        "fish": array(_FISH_ID, "fish ids, in the order of the arrays below", 0, MAX_FISH),
-        "xy_cm": array(array(_COORD, "x, y", 2, 2), "filtered positions in cm", 0, MAX_FISH),
-        "heading_rad": array(_ANGLE, "filtered headings in rad", 0, MAX_FISH),
-        "speed_cm_s": array(number("cm/s", minimum=-1e4, maximum=1e4), "filtered speeds", 0, MAX_FISH),
-        "covariance_xy_cm2": array(
-            array(number("cm^2", minimum=-1e12, maximum=1e12), "xx, xy, yy", 3, 3),
-            "position covariance per fish",
-            0,
-            MAX_FISH,
-        ),
-        "status": array({"enum": list(TRACK_STATUS)}, "tracking, coasting (no detection) or lost", 0, MAX_FISH),
-    }
-
-    frame: int
-    stamp: float
-    fish: list[int]
-    xy_cm: list[list[float]]
-    heading_rad: list[float]
-    speed_cm_s: list[float]
-    covariance_xy_cm2: list[list[float]]
-    status: list[str]
+    frame: Annotated[int, Meta(ge=0, description="the camera frame these poses are for")]
+    stamp: Stamp
+    fish: Annotated[FishIds, Meta(description="fish ids, in the order of the arrays below")]
+    xy_cm: Annotated[XYs, Meta(description="filtered positions in cm")]
+    heading_rad: Annotated[Angles, Meta(description="filtered headings in rad")]
+    speed_cm_s: Annotated[
+        list[Annotated[float, Meta(ge=-1e4, le=1e4, description="cm/s")]],
+        Meta(max_length=MAX_FISH, description="filtered speeds"),
+    ]
+    covariance_xy_cm2: Annotated[
+        list[Covariance],
+        Meta(max_length=MAX_FISH, description="position covariance per fish"),
+    ]
+    status: Annotated[
+        list[TrackStatus], Meta(max_length=MAX_FISH, description="tracking, coasting (no detection) or lost")
+    ]
 
 
-MESSAGE_TYPES: dict[str, type[Message]] = {
-    m.TYPE: m
-    for m in (
-        FishObservation, FishAction, FormationMessage, SwarmState, HubStatus, LivelinessChange, CameraFrame,
-        StartPoses, TrackedPoses,
-    )
-}  # fmt: skip
+MESSAGE_TYPES: dict[str, type[Message]] = {}
+for _cls in (
+    FishObservation, FishAction, FormationMessage, SwarmState, HubStatus, LivelinessChange, CameraFrame, StartPoses,
+    TrackedPoses,
+):  # fmt: skip
+    _cls.TYPE = _cls.__struct_config__.tag  # type: ignore[assignment]
+    _cls.FIELDS = tuple(f for f in _cls.__struct_fields__ if f != "version")
+    _cls._decoder = msgspec.json.Decoder(_cls)  # created once per type: decoding reuses it
+    MESSAGE_TYPES[_cls.TYPE] = _cls
+
+
+class _Envelope(Struct):
+    """What is checked before the fields: the type and the version (every other field skipped)."""
+
+    type: Any = UNSET
+    version: Any = UNSET
+
+
+_ENVELOPE = msgspec.json.Decoder(_Envelope)
+
+
+def _to_builtin(value: Any) -> Any:
+    """enc_hook: a subclass of float or int (numpy.float64, say) as the plain number it is."""
+    for base in (float, int):
+        if isinstance(value, base):
+            return base(value)
+    raise TypeError(f"{type(value).__name__} is not JSON-serializable")
+
+
+_ENCODER = msgspec.json.Encoder(enc_hook=_to_builtin)
+
+
+def _finite(value: Any) -> bool:
+    """True unless a float in `value` (nested dicts and lists) is NaN or infinite."""
+    if isinstance(value, float):
+        return math.isfinite(value)
+    if isinstance(value, dict):
+        return all(map(_finite, value.values()))
+    if isinstance(value, list | tuple):
+        return all(map(_finite, value))
+    return True
+
+
+def _envelope(payload: bytes | bytearray | memoryview | str) -> tuple[Any, Any]:
+    """The payload's "type" and "version" (UNSET if absent); MessageError if it is too big or not a JSON object."""
+    check_size(payload)
+    try:
+        head = _ENVELOPE.decode(payload)
+    except (msgspec.DecodeError, msgspec.ValidationError) as e:
+        raise MessageError("json", f"not a JSON object: {refusal(e)}") from None
+    return head.type, head.version
+
+
+def _shown(value: Any) -> str:
+    """A payload's value as a refusal quotes it: at most 40 characters, None when absent."""
+    return str(None if value is UNSET else value)[:40]
+
+
+def _check_version(kind: str, version: Any, accepted: tuple[int, ...]) -> None:
+    """MessageError('version') naming both versions unless `version` is one of `accepted`."""
+    if type(version) is int and version in accepted:
+        return
+    got = "no protocol version" if version is UNSET else f"protocol version {_shown(version)[:20]}"
+    raise MessageError("version", f"{kind} of {got}, this shoal speaks {PROTOCOL_VERSION}")
+
+
+def _checked(decode: Any, data: Any) -> Message:
+    """`decode(data)`, a field that is wrong becoming MessageError('schema') that names the field."""
+    try:
+        return decode(data)
+    except msgspec.ValidationError as e:
+        raise MessageError("schema", refusal(e)) from None
+    except msgspec.DecodeError as e:
+        raise MessageError("json", f"not JSON: {refusal(e)}") from None
+
+
+def _inline(schema: Any, defs: dict) -> Any:
+    """`schema` with every "$ref" to `defs` replaced by the definition (messages nest no recursive types)."""
+    if isinstance(schema, list):
+        return [_inline(s, defs) for s in schema]
+    if not isinstance(schema, dict):
+        return schema
+    out = {k: _inline(v, defs) for k, v in schema.items() if k not in ("$ref", "$defs")}
+    if "$ref" in schema:
+        target = _inline(defs[schema["$ref"].rsplit("/", 1)[-1]], defs)
+        out = {**target, **out}
+    return out
 
 
 def decode_any(payload: bytes | bytearray | memoryview | str) -> Message:
     """Any known message, by its "type"."""
-    data = parse(payload)
-    kind = data.get("type")
+    kind, version = _envelope(payload)
     cls = MESSAGE_TYPES.get(kind) if isinstance(kind, str) else None
     if cls is None:
-        raise MessageError("type", f"unknown message type {str(data.get('type'))[:40]!r}")
-    return cls.from_dict(data)
+        raise MessageError("type", f"unknown message type {_shown(kind)!r}")
+    _check_version(cls.TYPE, version, (PROTOCOL_VERSION,))
+    return _checked(cls._decoder.decode, payload)
 
 
 def all_schemas() -> dict[str, dict]:

@@ -4,6 +4,9 @@ Run this on purpose only — after a change that is meant to alter what the simu
 observation or a controller computes — and commit the new files with that change. Each file
 is a real `shoal launch --record` run: lockstep, so its content is a pure function of the
 arguments below (apart from wall-clock stamps and receive times).
+
+`protocol_v1/` is not regenerated: it keeps a recording of protocol version 1 as it was recorded,
+which replay must go on reading (tests/test_versions.py).
 """
 
 from __future__ import annotations
