@@ -158,3 +158,23 @@ def test_a_lost_fish_gets_no_observations_and_the_others_carry_on():
         tracked, observations = node.on_frame(CameraFrame(k, 0.0, seen[:2]))
     assert tracked.status == ["tracking", "tracking", "lost"]
     assert [o.fish for o in observations] == [0, 1] and observations[0].neighbours == [1, 1]
+
+
+def test_a_frame_that_overtakes_the_start_poses_is_tracked_once_they_come():
+    """Start poses and frames travel on different keys: the first frame may come first, and is not lost."""
+    from shoal.launch import free_endpoint
+    from simhub.wire.session import open_session, zenoh_config
+    from tracker.node import TrackerLoop
+
+    start = [[100.0, 100.0], [200.0, 100.0], [150.0, 150.0]]
+    seen = [{"x_cm": x, "y_cm": y, "heading_rad": 0.0, "confidence": 1.0} for x, y in start]
+    with open_session(zenoh_config("peer", listen=[free_endpoint()]), "test") as session:
+        loop = TrackerLoop(session, TrackerNode())
+        loop.handle("frame", CameraFrame(0, 0.0, seen).encode())
+        assert loop.frames == 0 and loop.held is not None  # nothing to track it with yet
+        loop.handle("start", StartPoses(0, 0.0, [0, 1, 2], start, [0.0, 0.0, 0.0]).encode())
+        assert loop.frames == 1 and loop.held is None
+        loop.handle("frame", CameraFrame(1, 0.0, seen).encode())
+        assert loop.frames == 2
+        for sub in loop.subscribers:
+            sub.undeclare()

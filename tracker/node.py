@@ -121,6 +121,9 @@ class TrackerLoop:
         self.alive: set[int] = set()
         self.matcher = TruthMatcher() if score else None
         self.frames = 0
+        self.held: CameraFrame | None = None
+        """The newest frame that came before any track had started (start poses and frames travel on
+        different keys, so the first frame can overtake them): tracked as soon as a track starts."""
         self._put_kind = zenoh.SampleKind.PUT
         self._block = zenoh.CongestionControl.BLOCK
         self.poses_pub = session.declare_publisher(keys.tracked_poses, congestion_control=self._block)
@@ -163,24 +166,39 @@ class TrackerLoop:
             fish, alive = payload
             (self.alive.add if alive else self.alive.discard)(fish)
             node.allow(set(self.alive))
+            self._track_held()
         elif kind == "start":
             msg = StartPoses.decode(payload)
             node.start(msg)
             for f in msg.fish:  # declared now, so they are matched before the first frame
                 self.publisher_for(f)
+            self._track_held()
         elif kind == "formation":
             node.formation = FormationMessage.decode(payload)
         elif kind == "state":
             assert self.matcher is not None
             self.matcher.on_state(SwarmState.decode(payload))
         else:
-            tracked, observations = node.on_frame(CameraFrame.decode(payload))
-            self.poses_pub.put(tracked.encode())
-            for msg in observations:
-                self.publisher_for(msg.fish).put(msg.encode())
-            if self.matcher is not None:
-                self.matcher.on_poses(tracked)
-            self.frames += 1
+            frame = CameraFrame.decode(payload)
+            if not node.tracker.tracks:
+                self.held = frame  # nothing to track yet: keep it for the first start pose
+                return
+            self._track(frame)
+
+    def _track_held(self) -> None:
+        if self.held is not None and self.node.tracker.tracks:
+            held, self.held = self.held, None
+            self._track(held)
+
+    def _track(self, frame: CameraFrame) -> None:
+        """Track one frame; publish the filtered poses and each tracked fish's observation."""
+        tracked, observations = self.node.on_frame(frame)
+        self.poses_pub.put(tracked.encode())
+        for msg in observations:
+            self.publisher_for(msg.fish).put(msg.encode())
+        if self.matcher is not None:
+            self.matcher.on_poses(tracked)
+        self.frames += 1
 
     def _handle_checked(self, kind: str, payload) -> None:
         try:
