@@ -149,5 +149,6 @@ def test_a_malformed_state_is_recorded_raw_and_gets_no_drawing(tmp_path):
     recorder.write("shoal/swarm/state", bad, 1)
     recorder.write("shoal/swarm/state", good, 2)
     counts = recorder.finish()
-    assert counts["by_key"] == {"shoal/swarm/state": 2}
+    assert counts["received"] == 2 and counts["by_key"]["shoal/swarm/state"] == 2
+    assert counts["by_key"][SCENE_TOPIC] == counts["drawn"] - counts["by_key"].get("/tf", 0) == 1  # the good one
     assert len(_foxglove_messages(tmp_path / "bad.mcap")[SCENE_TOPIC]) == 1
