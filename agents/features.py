@@ -19,27 +19,26 @@ N_FEATURES = 13
 _CLIP = 10.0
 
 
-_LINEAR = np.array([0, 1, 2, 5, 6, 9, 10])
-_LINEAR_DIVISOR = np.array([1.0, 1.0, 10.0, 1.0, 1.0, 100.0, 100.0])
-_ORDER = np.array([0, 1, 2, 5, 6, 11, 12, 7, 8, 9, 10, 3, 4])  # where each assembled column goes
+_MADE_OF = np.array([0, 1, 2, 3, 4, 5, 6, 7, 8, 7, 8, 9, 10])
+"""The observation value each working column is made of: the features' order, but cos phi_ij, cos phi_ik, then
+sin phi_ij, sin phi_ik (columns 7-10), so that each function runs on contiguous columns."""
+_DIVISOR = np.array([[1.0, 1.0, 10.0, 10.0, 10.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 100.0, 100.0]])
+_FEATURE_OF_COLUMN = np.array([0, 1, 2, 3, 4, 5, 6, 7, 9, 8, 10, 11, 12])
 
 
 def features(obs: np.ndarray) -> np.ndarray:
     """(..., 11) observations to (..., 13) float32 network inputs."""
-    obs = np.asarray(obs, dtype=np.float64)
-    phi = obs[..., 7:9]
-    assembled = np.concatenate(
-        [
-            obs[..., _LINEAR] / _LINEAR_DIVISOR,  # alpha_i, beta_i, d_i, alpha_ij, alpha_ik, d_hat_ij, d_hat_ik
-            np.cos(phi[..., :1]),
-            np.sin(phi[..., :1]),
-            np.cos(phi[..., 1:]),
-            np.sin(phi[..., 1:]),
-            (obs[..., 3:5] - obs[..., 9:11]) / 10.0,
-        ],
-        axis=-1,
-    )
-    out = np.empty(obs.shape[:-1] + (N_FEATURES,), dtype=np.float32)
-    out[..., _ORDER] = assembled
-    np.clip(out, -_CLIP, _CLIP, out=out)
+    # A few numpy calls whatever the batch (a fish's own observation is a batch of one), each on contiguous
+    # columns of one shape where it can: the same operations per value as ever, in float64, rounded once.
+    x = np.asarray(obs, dtype=np.float64).take(_MADE_OF, axis=-1)
+    x[..., 3:5] -= x[..., 11:13]  # d_ij - d_hat_ij, d_ik - d_hat_ik
+    x /= _DIVISOR if x.ndim == 2 else _DIVISOR[0]
+    np.cos(x[..., 7:9], out=x[..., 7:9])
+    np.sin(x[..., 9:11], out=x[..., 9:11])
+    # Clipping to +-10 before rounding to float32 gives the same bits as after: rounding is monotonic and
+    # +-10 are float32 numbers; with bounds that are neither 0 nor NaN, maximum and minimum are np.clip.
+    np.maximum(x, -_CLIP, out=x)
+    np.minimum(x, _CLIP, out=x)
+    out = np.empty(x.shape, dtype=np.float32)
+    out[..., _FEATURE_OF_COLUMN] = x
     return out

@@ -63,6 +63,31 @@ def _dense_stack(x: np.ndarray, layers: list[tuple[np.ndarray, np.ndarray]], per
     return x
 
 
+def _fused_mean_streams(streams: list[tuple[np.ndarray, np.ndarray]]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The 'mean' rule's S streams for greedy actions: the first layer side by side (as `_mean_of_streams`),
+    the hidden ones per stream (S, in, out) as ever, and the last summing the streams in one matmul
+    ((S * in, out) and the summed bias): the argmax of the sum is that of the mean."""
+    # Biases shaped as one fish's rows ((1, out), (1, S, out)): adding them to those rows needs no broadcasting.
+    fused = [(np.concatenate(list(streams[0][0]), axis=1), np.concatenate(list(streams[0][1]))[None, :])]
+    fused += [(w, b[None]) for w, b in streams[1:-1]]
+    w, b = streams[-1]
+    return [*fused, (np.concatenate(list(w), axis=0), b.sum(axis=0)[None, :])]
+
+
+def _vecmat(h: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """(..., S, out) = h (..., S, in) times w (S, in, out), stream by stream: the gemv calls of
+    `np.matmul(h[..., None, :], w)` (the same bits, measured), through numpy's vecmat where it has one."""
+    return np.vecmat(h, w) if _HAS_VECMAT else np.matmul(h[..., None, :], w)[..., 0, :]
+
+
+_HAS_VECMAT = hasattr(np, "vecmat")  # numpy >= 2.2
+
+
+FUSED_MAX_FISH = 16
+"""`act` on at most this many fish (a fish process asks for one) runs `_fused_mean_streams` for the 'mean'
+rule: its last layer is one matmul, not S and a mean; on more, `q_values`'s network, per stream throughout."""
+
+
 class NumpyPolicy:
     """A trained policy run with numpy alone: `act` maps (..., N, 11) observations to (..., N) actions."""
 
@@ -86,6 +111,7 @@ class NumpyPolicy:
         self.stream_rule = by_sentence.get(rule, rule)
         """'mod': fish i uses stream i mod n_streams; 'mean': every fish averages all streams (ids do not matter)."""
         self._merged: list[tuple[np.ndarray, np.ndarray]] | None = None
+        self._fused = _fused_mean_streams(weights.streams) if self.stream_rule == "mean" else None
 
     @property
     def algorithm(self) -> str:
@@ -101,17 +127,25 @@ class NumpyPolicy:
 
     def _mean_of_streams(self, x: np.ndarray) -> np.ndarray:
         """(..., N, out): the mean over the S streams of each stream's output, every fish through every stream
-        (the first layer as one matmul of the streams side by side, the others batched per stream)."""
+        (the first layer as one matmul of the streams side by side, the others batched per stream).
+
+        The same matmuls as ever (so the same bits); the ReLUs and biases in place and the mean as np.mean
+        computes it, without its Python wrapper: at one fish a call's overhead is most of its cost.
+        """
         layers = self.weights.streams
         if self._merged is None:
             w, b = layers[0]
             self._merged = [(np.concatenate(list(w), axis=1), np.concatenate(list(b)))]
         w0, b0 = self._merged[0]
         n_streams = self.weights.n_streams
-        h = (x @ w0 + b0).reshape(*x.shape[:-1], n_streams, -1)  # (..., N, S, hidden)
+        h = x @ w0
+        h += b0
+        h = h.reshape(*x.shape[:-1], n_streams, -1)  # (..., N, S, hidden)
         for w, b in layers[1:]:
-            h = np.matmul(np.maximum(h, 0.0)[..., None, :], w)[..., 0, :] + b
-        return h.mean(axis=-2)
+            np.maximum(h, 0.0, out=h)
+            h = np.matmul(h[..., None, :], w)[..., 0, :]
+            h += b
+        return np.add.reduce(h, axis=-2) / n_streams
 
     def q_values(self, obs: np.ndarray, fish_ids: np.ndarray | list[int] | None = None) -> np.ndarray:
         """(..., N, 15): Q values ('q', 'dueling') or logits ('actor') of each fish's stream.
@@ -120,13 +154,19 @@ class NumpyPolicy:
         """
         return self._scores(obs, fish_ids, with_value=True)
 
-    def _scores(self, obs: np.ndarray, fish_ids, with_value: bool) -> np.ndarray:
+    @staticmethod
+    def _checked(obs: np.ndarray, fish_ids) -> tuple[np.ndarray, tuple[int, ...]]:
+        """(obs as an array, the fish ids); ShoalError unless obs is (..., N, 11) with an id per fish."""
         obs = np.asarray(obs)
         if obs.ndim < 2 or obs.shape[-1] != len(OBS_FIELDS):
             raise ShoalError(f"observations must be (..., N, {len(OBS_FIELDS)}), got shape {obs.shape}")
-        ids = tuple(range(obs.shape[-2])) if fish_ids is None else tuple(int(i) for i in fish_ids)
+        ids = tuple(range(obs.shape[-2])) if fish_ids is None else tuple(map(int, fish_ids))
         if len(ids) != obs.shape[-2]:
             raise ShoalError(f"fish_ids must name each of the {obs.shape[-2]} fish, got {len(ids)}")
+        return obs, ids
+
+    def _scores(self, obs: np.ndarray, fish_ids, with_value: bool) -> np.ndarray:
+        obs, ids = self._checked(obs, fish_ids)
         x = features(obs).astype(np.float64)
         if self.stream_rule == "mean":
             out = self._mean_of_streams(x)
@@ -141,10 +181,28 @@ class NumpyPolicy:
         """Greedy action index of each fish, after the policy's on-board filter if it has one.
 
         For a dueling policy the greedy action is argmax A_i: V and mean(A_i) shift every action alike.
+        A few fish under the 'mean' rule go through `_fused_mean_streams` (a fish process's one fish: about
+        half the numpy calls); its last layer rounds differently, its greedy actions are the same (tests).
         """
         if self.obs_filter is not None:
             obs = self.obs_filter(obs)
-        return np.argmax(self._scores(obs, fish_ids, with_value=False), axis=-1)
+        obs = np.asarray(obs)
+        if self._fused is not None and obs.size <= FUSED_MAX_FISH * len(OBS_FIELDS):
+            obs, _ = self._checked(obs, fish_ids)
+            x = features(obs)  # float32: matmul casts it to float64 exactly, as astype would
+            (w, b), *hidden, (w_last, b_last) = self._fused
+            h = x @ w
+            h += b
+            h = h.reshape(*x.shape[:-1], self.weights.n_streams, -1)  # (..., N, S, hidden)
+            for w, b in hidden:
+                np.maximum(h, 0.0, out=h)
+                h = _vecmat(h, w)
+                h += b
+            np.maximum(h, 0.0, out=h)
+            q = h.reshape(*x.shape[:-1], -1) @ w_last
+            q += b_last
+            return q.argmax(axis=-1)
+        return self._scores(obs, fish_ids, with_value=False).argmax(axis=-1)
 
     def reset(self) -> None:
         """Forget the filter's history (a new episode)."""

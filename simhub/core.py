@@ -8,6 +8,11 @@ Training uses large B; the hub uses B = 1. Both run this one copy of the physics
 with delta_p(a), dpsi(a) from `simhub.dynamics` (Table I, CPG lags, the reference robot or a
 fitted F_s), then walls. Observations come from observed poses p~ = p + e_O through `simhub.observation`.
 All noise is drawn from `simhub.noise`, keyed by (seed, episode, step, fish id, channel).
+
+At B = 1 a numpy call costs far more than its arithmetic, so a step is written for few calls at any B:
+poses are held as planes (x, y, heading: (3, B, N)) so that every operand is contiguous and of one shape,
+and a small pool draws its step noise many steps at a time (`StepNoise`). Each value is the same
+arithmetic on the same operands as one fish at a time: a batch equals its single pools bit for bit.
 """
 
 from __future__ import annotations
@@ -17,18 +22,22 @@ from typing import NamedTuple
 import numpy as np
 
 from simhub import noise
-from simhub.actions import STOP, validate_actions
+from simhub.actions import N_ACTIONS, STOP, validate_actions
 from simhub.config import ModelConfig, TaskConfig
 from simhub.dynamics import make_dynamics
 from simhub.errors import ShoalError, require_finite
 from simhub.formation import POOL_CENTRE_CM, Formation, preset_slots, validate_n_fish
 from simhub.geometry import TWO_PI, wrap_angle
 from simhub.metrics import StepErrors, step_errors
-from simhub.observation import OBS_SIZE, FormationObserver, Observation, reward
+from simhub.observation import OBS_SIZE, FormationObserver, Observation, reward_of_planes
 
-# Noise channels of a step key: observation error at step k, motion error of step k -> k+1.
-_OBS_CHANNELS = (0, 1, 2)
-_MOTION_CHANNELS = (3, 4, 5)
+# Noise channels of a step key: observation error at step k (0, 1, 2), motion error of step k -> k+1 (3, 4, 5),
+# drawn side by side in pairs: [..., c, 0] is channel c of the observation, [..., c, 1] channel c of the motion.
+_STEP_CHANNELS = (0, 3, 1, 4, 2, 5)
+_NOISE_DRAWS = 1024
+"""Fish-steps of step noise drawn at a time: a small pool draws the noise of many steps in one go (at most
+_NOISE_STEPS), a training batch one step's. The draws are pure functions of the step, so this changes no value."""
+_NOISE_STEPS = 128
 _RESET_CHANNELS = (6, 7, 8, 9)
 """Start of an episode: angular position, offset d_i, heading alpha_i, slot arc."""
 _WIDE_CHANNELS = (10, 11, 12)
@@ -87,6 +96,28 @@ def join_pose(
     return xy[0], float(heading[0])
 
 
+class StepNoise(NamedTuple):
+    """The noise of K consecutive steps of every environment, drawn in one go; row r is step `step_count + r`.
+
+    Positions are planes, x then y: (K, 2, B, N).
+    """
+
+    rows: dict[bytes, int]
+    """The row of each step, by the bytes of the (B,) step counters."""
+    drawn_for: tuple
+    """(seeds bytes, episode bytes, model): what the draws depend on besides the step."""
+    obs_error: np.ndarray
+    """(K, 3, B, N) e_O: the observed pose's error, x cm, y cm, heading rad."""
+    motion_cm: np.ndarray | None
+    """(K, 2, B, N) e_M's position part, in a uniform direction; None when it lies along the course."""
+    motion_magnitude_cm: np.ndarray | None
+    """(K, B, N) e_M's magnitude when it lies along the course."""
+    motion_turn_rad: np.ndarray | None
+    """(K, B, N) 0 (forward) or pi (back): e_M's direction relative to the course when it lies along it."""
+    motion_heading_rad: np.ndarray
+    """(K, B, N) e_M's heading part."""
+
+
 class StepResult(NamedTuple):
     """What one step returns: observations (B, N, 11), rewards (B, N), truncation flags (B,)."""
 
@@ -119,8 +150,12 @@ class Pool:
         self.fish_ids = np.arange(self.n_fish) if fish_ids is None else np.asarray(fish_ids, dtype=np.int64)
         if self.fish_ids.shape != (self.n_fish,) or len(set(self.fish_ids.tolist())) != self.n_fish:
             raise ShoalError(f"fish_ids must be {self.n_fish} distinct integers, got {list(self.fish_ids)!r}")
-        self._obs_lanes = noise.lane_keys(self.fish_ids, _OBS_CHANNELS)
-        self._motion_lanes = noise.lane_keys(self.fish_ids, _MOTION_CHANNELS)
+        self._step_lanes = noise.lane_keys(self.fish_ids, _STEP_CHANNELS)
+        self._noise_steps = max(1, min(_NOISE_STEPS, _NOISE_DRAWS // (self.n_envs * self.n_fish)))
+        self._step_noise: StepNoise | None = None
+        """The step noise drawn last (`_noise_now`)."""
+        self._formations: dict[int, tuple[tuple, Formation]] = {}
+        """The last `formation(env)` of each environment, with what it was made of."""
         self._reset_lanes = noise.lane_keys(self.fish_ids, _RESET_CHANNELS)
         self._wide_lanes = noise.lane_keys(self.fish_ids, _WIDE_CHANNELS)
         self._arc_lanes = noise.lane_keys(self.fish_ids[:1], _ARC_CHANNELS)
@@ -170,13 +205,16 @@ class Pool:
         self._observe()
 
     def formation(self, env: int = 0) -> Formation:
-        """The formation in force in environment `env`."""
-        return Formation(
-            float(self.radius_cm[env]),
-            tuple(self.slot_angles_rad[env]),
-            tuple(self.centre_cm[env]),
-            self._fixed_formation.name if self._fixed_formation else "custom",
-        )
+        """The formation in force in environment `env` (made and checked once while it stays in force)."""
+        name = self._fixed_formation.name if self._fixed_formation else "custom"
+        key = (self.radius_cm[env].tobytes(), self.slot_angles_rad[env].tobytes(), self.centre_cm[env].tobytes(), name)
+        made = self._formations.get(env)
+        if made is None or made[0] != key:
+            formation = Formation(
+                float(self.radius_cm[env]), tuple(self.slot_angles_rad[env]), tuple(self.centre_cm[env]), name
+            )
+            self._formations[env] = made = (key, formation)
+        return made[1]
 
     def _refresh_formation(self) -> None:
         self.observer = FormationObserver.of(self.centre_cm, self.radius_cm, self.slot_angles_rad, self.task)
@@ -293,56 +331,126 @@ class Pool:
         """
         if not self._episodes_started:
             raise ShoalError("step() before reset(): call reset() or set_poses() first")
+        a, any_stopped = self._checked_actions(actions)
+        drawn, row = self._noise_now()  # step k's key: the observation of step k drew on it too
+        delta_p, dpsi, self.motion_state = self.dynamics.motion(a, self.motion_state)
+        # Poses as planes (3, B, N), x, y, heading: every operand below is contiguous (see observe_planes).
+        xy = np.ascontiguousarray(self.xy_cm.transpose(2, 0, 1))
+        course = self.heading_rad + 0.5 * dpsi
+        move = np.empty_like(xy)
+        np.cos(course, out=move[0])
+        np.sin(course, out=move[1])
+        move *= delta_p
+        poses = np.empty((3, self.n_envs, self.n_fish))
+        xy = np.add(xy, move, out=poses[:2])
+        if drawn.motion_cm is not None:
+            disturbance_cm = drawn.motion_cm[row]
+        else:
+            direction = course + drawn.motion_turn_rad[row]
+            disturbance_cm = np.empty_like(move)
+            np.cos(direction, out=disturbance_cm[0])
+            np.sin(direction, out=disturbance_cm[1])
+            disturbance_cm *= drawn.motion_magnitude_cm[row]
+        heading_noise = drawn.motion_heading_rad[row]
+        if any_stopped:
+            stopped = a == STOP
+            disturbance_cm = np.where(stopped, 0.0, disturbance_cm)
+            heading_noise = np.where(stopped, 0.0, heading_noise)
+        xy += disturbance_cm
+        if self.model.walls == "clamp":
+            xy[0].clip(0.0, self.model.pool_width_cm, out=xy[0])
+            xy[1].clip(0.0, self.model.pool_height_cm, out=xy[1])
+        wrap_angle(self.heading_rad + dpsi + heading_noise, out=poses[2])
+        self.xy_cm, self.heading_rad = xy.transpose(1, 2, 0), poses[2]
+        self.step_count += 1
+        planes = self._observe(poses, (drawn, row + 1) if row + 1 < len(drawn.rows) else None)
+        if self.task.reward_from == "true":
+            planes = self.observer.observe_planes(poses)[0]
+        r = reward_of_planes(planes, self.task.tracking_weight)
+        return StepResult(self.obs, r, self.step_count >= self.task.episode_steps)
+
+    def _checked_actions(self, actions) -> tuple[np.ndarray, bool]:
+        """(B, N) int64 action indices, and whether any is STOP; ShoalError on anything else."""
+        if type(actions) is np.ndarray and actions.dtype == np.int64 and actions.shape == self.heading_rad.shape:
+            if actions.size <= 64:  # a small pool: Python's min and max cost less than two numpy reductions
+                flat = actions.ravel().tolist()
+                lowest, highest = min(flat), max(flat)
+            else:
+                lowest, highest = actions.min(), actions.max()
+            if lowest >= STOP and highest < N_ACTIONS:
+                return actions, bool(lowest == STOP)
         a = validate_actions(actions, allow_stop=True)
         if a.shape != (self.n_envs, self.n_fish):
             raise ShoalError(f"actions must have shape {(self.n_envs, self.n_fish)}, got {a.shape}")
-        stopped = a == STOP
-        delta_p, dpsi, self.motion_state = self.dynamics.motion(a, self.motion_state)
-        m = self.model
-        course = self.heading_rad + 0.5 * dpsi
-        along = course if m.motion_noise_direction == "along_heading" else None
-        disturbance_cm, n_heading = self._noise(
-            self._motion_lanes, m.motion_noise_mean_cm, m.motion_noise_std_cm, along
-        )
-        self.xy_cm = self.xy_cm + delta_p[..., None] * np.stack([np.cos(course), np.sin(course)], axis=-1)
-        if stopped.any():
-            disturbance_cm[stopped] = 0.0
-            n_heading[stopped] = 0.0
-        self.xy_cm += disturbance_cm
-        self.heading_rad = wrap_angle(self.heading_rad + dpsi + m.motion_heading_noise_std_rad * n_heading)
-        self._apply_walls()
-        self.step_count += 1
-        self._observe()
-        seen = self.obs if self.task.reward_from == "observed" else self.true_observation()
-        r = reward(seen, self.task.tracking_weight)
-        return StepResult(self.obs, r, self.step_count >= self.task.episode_steps)
+        return a, bool((a == STOP).any())
 
-    def _noise(
-        self, lanes: np.ndarray, mean_cm: float, std_cm: float, along_rad: np.ndarray | None = None
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """This step's draw on `lanes`: a (B, N, 2) offset of magnitude N(mean, std) cm in a uniform
-        direction (or forward or back along `along_rad`), and a (B, N) standard normal for the heading."""
-        u = noise.uniforms(noise.step_keys(self.seeds, self.episode, self.step_count), lanes)
-        n_magnitude, n_heading = noise.box_muller(u[..., 0], u[..., 1])
+    def _noise_now(self) -> tuple[StepNoise, int]:
+        """The step noise of the current step: (the draws holding it, its row), drawing the next steps if needed."""
+        drawn_for = (self.seeds.tobytes(), self.episode.tobytes(), self.model)
+        drawn = self._step_noise
+        if drawn is not None and drawn.drawn_for[:2] == drawn_for[:2] and drawn.drawn_for[2] is self.model:
+            row = drawn.rows.get(self.step_count.tobytes())
+            if row is not None:
+                return drawn, row
+        self._step_noise = drawn = self._draw_step_noise(drawn_for)
+        return drawn, 0
+
+    def _draw_step_noise(self, drawn_for: tuple) -> StepNoise:
+        """Draw the observation and motion noise of the next K steps of every environment.
+
+        Each fish's draw on a channel: a magnitude N(mean, std) cm in a uniform direction (or
+        forward or back along the course, for e_M 'along_heading'), and a standard normal for the heading.
+        """
+        m = self.model
+        steps = self.step_count[None, :] + np.arange(self._noise_steps)[:, None]  # (K, B)
+        keys = noise.step_keys(self.seeds, self.episode, steps)
+        u = noise.uniforms(keys.reshape(-1), self._step_lanes).reshape(*steps.shape, self.n_fish, 3, 2)
+        u = np.ascontiguousarray(np.moveaxis(u, (3, 4), (0, 1)))  # (3 channels, observation | motion, K, B, N)
+        n_magnitude, n_heading = noise.box_muller(u[0], u[1])
+        mean_cm = np.array([m.obs_noise_mean_cm, m.motion_noise_mean_cm])[:, None, None, None]
+        std_cm = np.array([m.obs_noise_std_cm, m.motion_noise_std_cm])[:, None, None, None]
         magnitude = mean_cm + std_cm * n_magnitude
-        if along_rad is None:
-            direction = TWO_PI * u[..., 2]
-        else:
-            direction = along_rad + np.where(u[..., 2] < 0.5, 0.0, np.pi)
-        return np.stack([magnitude * np.cos(direction), magnitude * np.sin(direction)], axis=-1), n_heading
+        along = m.motion_noise_direction == "along_heading"
+        direction = TWO_PI * (u[2, :1] if along else u[2])  # e_M along the course has its own, made in step()
+        swum = magnitude[: len(direction)]
+        offsets = np.stack([swum * np.cos(direction), swum * np.sin(direction)], axis=2)  # (1 or 2, K, 2, B, N)
+        obs_error = np.concatenate([offsets[0], m.obs_heading_noise_std_rad * n_heading[0][:, None]], axis=1)
+        return StepNoise(
+            rows={steps[r].tobytes(): r for r in range(len(steps))},
+            drawn_for=drawn_for,
+            obs_error=obs_error,
+            motion_cm=None if along else offsets[1],
+            motion_magnitude_cm=magnitude[1].copy() if along else None,
+            motion_turn_rad=np.where(u[2, 1] < 0.5, 0.0, np.pi) if along else None,
+            motion_heading_rad=m.motion_heading_noise_std_rad * n_heading[1],
+        )
 
     def _apply_walls(self) -> None:
         if self.model.walls == "clamp":
-            np.clip(self.xy_cm[..., 0], 0.0, self.model.pool_width_cm, out=self.xy_cm[..., 0])
-            np.clip(self.xy_cm[..., 1], 0.0, self.model.pool_height_cm, out=self.xy_cm[..., 1])
+            x, y = self.xy_cm[..., 0], self.xy_cm[..., 1]
+            x.clip(0.0, self.model.pool_width_cm, out=x)
+            y.clip(0.0, self.model.pool_height_cm, out=y)
 
     # --- observation -----------------------------------------------------------------------
-    def _observe(self) -> None:
-        m = self.model
-        error_cm, n_heading = self._noise(self._obs_lanes, m.obs_noise_mean_cm, m.obs_noise_std_cm)
-        self.observed_xy_cm = self.xy_cm + error_cm
-        self.observed_heading_rad = wrap_angle(self.heading_rad + m.obs_heading_noise_std_rad * n_heading)
-        self.obs, self.neighbours = self.observer.observe(self.observed_xy_cm, self.observed_heading_rad)
+    def _observe(self, poses: np.ndarray | None = None, noise_now: tuple[StepNoise, int] | None = None) -> np.ndarray:
+        """Observe the current poses through this step's observation noise; returns the values as planes.
+
+        `poses` are the current poses as planes (3, B, N) and `noise_now` what `_noise_now` returns, when the
+        caller has them.
+        """
+        if poses is None:
+            poses = self._pose_planes()
+        drawn, row = noise_now or self._noise_now()
+        seen = poses + drawn.obs_error[row]
+        wrap_angle(seen[2], out=seen[2])
+        self.observed_xy_cm, self.observed_heading_rad = seen[:2].transpose(1, 2, 0), seen[2]
+        planes, pairs = self.observer.observe_planes(seen)
+        self.obs, self.neighbours = planes.transpose(1, 2, 0).copy(), pairs.transpose(1, 2, 0).copy()
+        return planes
+
+    def _pose_planes(self) -> np.ndarray:
+        """The true poses as planes (3, B, N): x cm, y cm, heading rad."""
+        return np.concatenate([self.xy_cm.transpose(2, 0, 1), self.heading_rad[None]])
 
     def observe_poses(self, xy_cm: np.ndarray, heading_rad: np.ndarray) -> Observation:
         """The observation (values, neighbours) of the formation in force from given poses (B, N, 2), (B, N)."""

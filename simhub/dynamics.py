@@ -161,16 +161,28 @@ class Dynamics:
         raise NotImplementedError
 
 
+def motion_table(delta_p: np.ndarray, dpsi: np.ndarray) -> np.ndarray:
+    """(2, 16): each action's delta_p cm (row 0) and dpsi rad (row 1), then a column of zeros, which STOP (-1) indexes.
+
+    Rows, not columns: one lookup `table.take(actions, axis=1)` gives two contiguous (B, N) planes.
+    """
+    table = np.zeros((2, N_ACTIONS + 1))
+    table[0, :N_ACTIONS], table[1, :N_ACTIONS] = delta_p, dpsi
+    table.setflags(write=False)
+    return table
+
+
 class TableDynamics(Dynamics):
     """Table I's motion at once."""
 
     def __init__(self, left_turn_negative: bool = True) -> None:
         self.delta_p = DELTA_P_CM
         self.dpsi = heading_change_rad(DELTA_ALPHA_TABLE_RAD, left_turn_negative)
+        self.table = motion_table(self.delta_p, self.dpsi)
 
     def motion(self, actions, state):
-        stopped = actions == STOP
-        return (np.where(stopped, 0.0, self.delta_p[actions]), np.where(stopped, 0.0, self.dpsi[actions]), state)
+        move = self.table.take(actions, axis=1)  # one lookup for both; STOP reads the zeros
+        return move[0], move[1], state
 
 
 class LagDynamics(Dynamics):
@@ -178,15 +190,16 @@ class LagDynamics(Dynamics):
 
     def __init__(self, delta_p, turn, speed_rate_per_s, turn_rate_per_s, dt_s) -> None:
         self.delta_p, self.turn = np.asarray(delta_p), np.asarray(turn)
+        self.table = motion_table(self.delta_p, self.turn)
         self.decay, self.mean_weight = lag_weights(np.array([speed_rate_per_s, turn_rate_per_s]), dt_s)
+        self._decay, self._mean_weight = self.decay[:, None, None], self.mean_weight[:, None, None]
 
     def motion(self, actions, state):
-        stopped = actions == STOP
-        target = np.stack(
-            [np.where(stopped, 0.0, self.delta_p[actions]), np.where(stopped, 0.0, self.turn[actions])], axis=-1
-        )
-        mean = target + (state - target) * self.mean_weight
-        return mean[..., 0], mean[..., 1], target + (state - target) * self.decay
+        # As planes (2, B, N), speed then turn; the state stays (B, N, 2), a view of the end planes.
+        target = self.table.take(actions, axis=1)
+        gap = state.transpose(2, 0, 1) - target
+        mean = target + gap * self._mean_weight
+        return mean[0], mean[1], (target + gap * self._decay).transpose(1, 2, 0)
 
 
 class ReferenceDynamics(Dynamics):

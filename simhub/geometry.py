@@ -11,10 +11,10 @@ import numpy as np
 TWO_PI = 2.0 * np.pi
 
 
-def wrap_angle(angle_rad: np.ndarray | float) -> np.ndarray:
-    """Wrap angles to [-pi, pi] (floor, not fmod: several times faster on arrays)."""
+def wrap_angle(angle_rad: np.ndarray | float, out: np.ndarray | None = None) -> np.ndarray:
+    """Wrap angles to [-pi, pi] (floor, not fmod: several times faster on arrays), into `out` if given."""
     a = np.asarray(angle_rad)
-    return a - TWO_PI * np.floor((a + np.pi) * (1.0 / TWO_PI))
+    return np.subtract(a, TWO_PI * np.floor((a + np.pi) * (1.0 / TWO_PI)), out=out)
 
 
 def signed_distance_to_circle(xy_cm: np.ndarray, centre_cm: np.ndarray, radius_cm: np.ndarray | float) -> np.ndarray:

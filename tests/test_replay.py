@@ -38,14 +38,14 @@ def test_a_golden_recording_verifies_bit_for_bit(path):
 def test_a_deliberate_change_to_the_observation_code_makes_verify_fail(monkeypatch):
     import simhub.observation
 
-    original = simhub.observation.observe
+    original = simhub.observation.FormationObserver.observe_planes  # what every observation goes through
 
-    def nudged(*args, **kwargs):
-        obs = original(*args, **kwargs)
-        obs.values[..., 2] += 1e-9  # d_i off by 10 nm
-        return obs
+    def nudged(self, poses):
+        values, neighbours = original(self, poses)
+        values[2] += 1e-9  # d_i off by 10 nm
+        return values, neighbours
 
-    monkeypatch.setattr(simhub.observation, "observe", nudged)
+    monkeypatch.setattr(simhub.observation.FormationObserver, "observe_planes", nudged)
     verdict = verify(CLASSICAL)
     assert not verdict.ok
     d = verdict.first_divergence
@@ -199,7 +199,8 @@ def test_a_lockstep_run_with_a_join_and_a_formation_change_verifies(swarm, tmp_p
     path = tmp_path / "changes.mcap"
     recorder = start("record", "-o", str(path), "--connect", endpoint, "--meta", "policy=classical")
     assert recorder.ready.wait(15)
-    hub = start("hub", "--connect", endpoint, "--min-fish", "2", "--steps", "400", "--deadline", "5", "--json")
+    # Long enough (a lockstep step is about 1.5 ms) for a third agent and `shoal formation` to start mid-run.
+    hub = start("hub", "--connect", endpoint, "--min-fish", "2", "--steps", "1500", "--deadline", "5", "--json")
     for i in (0, 1):
         start("agent", "--id", str(i), "--policy", "classical", "--connect", endpoint)
     with client_session(endpoint, "test") as session:
@@ -223,7 +224,7 @@ def test_a_lockstep_run_with_a_join_and_a_formation_change_verifies(swarm, tmp_p
     assert summary["fish"] == [0, 1, 2] and len(summary["formations"]) >= 2
     verdict = verify(path)
     assert verdict.ok, verdict.first_divergence
-    assert verdict.checked["states"] == 401
+    assert verdict.checked["states"] == 1501
     from replay.whatif import rerun  # whatif re-runs the join and the formation change as the hub did
 
     rec = read_recording(path)
