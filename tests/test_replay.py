@@ -199,8 +199,8 @@ def test_a_lockstep_run_with_a_join_and_a_formation_change_verifies(swarm, tmp_p
     path = tmp_path / "changes.mcap"
     recorder = start("record", "-o", str(path), "--connect", endpoint, "--meta", "policy=classical")
     assert recorder.ready.wait(15)
-    # Long enough (a lockstep step is about 1.5 ms) for a third agent and `shoal formation` to start mid-run.
-    hub = start("hub", "--connect", endpoint, "--min-fish", "2", "--steps", "1500", "--deadline", "5", "--json")
+    # Runs until stopped, so that a third agent and `shoal formation` start mid-run however fast steps are.
+    hub = start("hub", "--connect", endpoint, "--min-fish", "2", "--steps", "1000000", "--deadline", "5", "--json")
     for i in (0, 1):
         start("agent", "--id", str(i), "--policy", "classical", "--connect", endpoint)
     with client_session(endpoint, "test") as session:
@@ -217,14 +217,14 @@ def test_a_lockstep_run_with_a_join_and_a_formation_change_verifies(swarm, tmp_p
         assert joined.wait(20)  # fish 2 swims before the formation changes
         form = subprocess.run([*SHOAL, "formation", "--radius", "65", "--connect", endpoint],
                               capture_output=True, text=True, timeout=30)  # fmt: skip
-        assert form.returncode == 0, form.stderr
-    assert hub.popen.wait(60) == 0
+        assert form.returncode == 0, form.stderr  # it returns once a state shows the new formation
+    assert hub.stop() == 0
     assert recorder.stop() == 0
     summary = info(path)
     assert summary["fish"] == [0, 1, 2] and len(summary["formations"]) >= 2
     verdict = verify(path)
     assert verdict.ok, verdict.first_divergence
-    assert verdict.checked["states"] == 1501
+    assert verdict.checked["states"] == len(read_recording(path).of_type("shoal.SwarmState")) > 2
     from replay.whatif import rerun  # whatif re-runs the join and the formation change as the hub did
 
     rec = read_recording(path)
