@@ -285,10 +285,10 @@ class SegmentErrors:
     def add(self, xy_cm: np.ndarray, heading_rad: np.ndarray, action: list[int] | None) -> None:
         """One state: its true poses (N, 2) cm and (N,) rad, and the actions that led to it (None for the first)."""
         self._block.append((xy_cm, heading_rad))
-        if action is not None:
-            self.actions.extend(action)
-        if self._poses is not None:
+        if self._poses is not None:  # only a segment that keeps its poses keeps its actions (8 bytes a fish a step)
             self._poses.append((xy_cm, heading_rad))
+            if action is not None:
+                self.actions.extend(action)
         if len(self._block) >= self.BLOCK_STEPS:
             self._reduce()
 
