@@ -129,6 +129,9 @@ def run_agent(
                 continue
             publisher.put(action.encode())
             counts["actions"] += 1
+            if counts["actions"] == 1:  # start-up ends here: imports, policy, session, waiting for the first step
+                counts["cpu_s_startup"] = round(time.process_time(), 4)
+                print(f"agent {fish_id} first action: cpu_s {counts['cpu_s_startup']:.4f}\n", end="", flush=True)
             last_obs = time.monotonic()
             if starving:
                 log.info("fish %d: observations are back at step %d", fish_id, controller.last_step)
@@ -140,5 +143,8 @@ def run_agent(
         subscriber.undeclare()
         publisher.undeclare()
     counts["rejected"] = rejects.counts()
-    counts["cpu_s"] = round(time.process_time(), 3)
+    cpu_s = time.process_time()
+    counts["cpu_s"] = round(cpu_s, 3)
+    if "cpu_s_startup" in counts:  # the CPU of the steps: from the first action to the stop
+        counts["cpu_s_steps"] = round(cpu_s - counts["cpu_s_startup"], 4)
     return counts

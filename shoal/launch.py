@@ -3,13 +3,17 @@
 Children run `python -m shoal ...` in their own session (a terminal's Ctrl-C reaches only
 the launcher, which stops them in order: agents, hub, router) and die with the launcher if it
 is killed (Linux parent-death signal, set by each child). Their output is prefixed with
-their name. Peak RSS is each child's VmHWM, read from /proc before it is stopped.
+their name. Peak RSS is each child's VmHWM, read from /proc before it is stopped; so is its CPU
+time (`cpu_s`, user + system). An agent's CPU is also split at its first action: `cpu_s_startup`
+(what it prints then: interpreter, imports, policy, session, and waiting for the first step) and
+`cpu_s_steps` (the rest, up to when it is stopped); `agents_cpu_s` sums both over the agents.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -32,6 +36,10 @@ STOP_GRACE_S = 5.0
 """How long a child gets to exit after SIGTERM before it is killed."""
 STARTING_AT_ONCE = 4
 """Agents started together before waiting for one of them to be ready."""
+FIRST_ACTION = re.compile(r"agent \d+ first action: cpu_s (\d+(?:\.\d+)?)")
+"""The line `agents.controller.run_agent` prints when its first action is on the wire: its CPU until then."""
+AGENT_STOPPED = re.compile(r"agent \d+ stopped: (\{.*\})")
+"""The line `shoal agent` prints last: run_agent's counts, `cpu_s_steps` among them (its own clock, to the us)."""
 
 
 @dataclass(frozen=True)
@@ -132,6 +140,11 @@ class Child:
         self.lines: list[str] = []
         self.rss_mb: float | None = None
         self.cpu_s: float | None = None
+        self.cpu_s_startup: float | None = None
+        """An agent's CPU time (s) when its first action was on the wire, as it printed it."""
+        self.counts: dict = {}
+        """An agent's counts as it printed them when it stopped."""
+        self._signalled = False
         self._sink = sink
         self._reader = threading.Thread(target=self._copy, name=f"log-{name}", daemon=True)
         self._reader.start()
@@ -142,6 +155,13 @@ class Child:
             line = line.rstrip("\n")
             if line.endswith(" ready"):
                 self.ready.set()
+            elif self.cpu_s_startup is None and (m := FIRST_ACTION.search(line)):
+                self.cpu_s_startup = float(m.group(1))
+            elif m := AGENT_STOPPED.search(line):
+                try:
+                    self.counts = json.loads(m.group(1))
+                except ValueError:
+                    pass
             self.lines.append(line)
             del self.lines[:-50]
             self._sink(f"{self.name:>9} | {line}")
@@ -160,9 +180,10 @@ class Child:
             self.cpu_s = cpu
 
     def terminate(self) -> None:
-        """Ask the child to stop (SIGTERM), remembering its peak RSS first."""
-        self.sample_rss()
-        if self.popen.poll() is None:
+        """Ask the child to stop (SIGTERM), remembering its peak RSS and CPU first (once: not its shutdown's)."""
+        if self.popen.poll() is None and not self._signalled:
+            self.sample_rss()
+            self._signalled = True
             self.popen.send_signal(signal.SIGTERM)
 
     def stop(self) -> int:
@@ -321,15 +342,32 @@ def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = N
             "pid": c.pid,
             "rss_mb": None if c.rss_mb is None else round(c.rss_mb, 1),
             "cpu_s": c.cpu_s,
+            "cpu_s_startup": c.cpu_s_startup,
+            "cpu_s_steps": _steps_cpu_s(c),
             "exit_code": c.popen.returncode,
         }
         for i, c in enumerate(agents)
     ]
+    summary["agents_cpu_s"] = {
+        part: sum(a[f"cpu_s_{part}"] or 0.0 for a in summary["agents"]) for part in ("startup", "steps")
+    }
     summary["restarts"] = {str(i): n for i, n in restarts.items()}
     summary["cpu_s"] = {c.name: c.cpu_s for c in children if c.name in ("router", "hub", "recorder", "tracker", "view")}
     if settings.record:
         summary["record"] = str(Path(settings.record).resolve())
     return summary
+
+
+def _steps_cpu_s(agent: Child) -> float | None:
+    """An agent's CPU time from its first action to its stop (None if it never acted).
+
+    Its own figure when it printed one; else its /proc CPU time (in clock ticks) less its start-up.
+    """
+    if isinstance(agent.counts.get("cpu_s_steps"), (int, float)):
+        return float(agent.counts["cpu_s_steps"])
+    if agent.cpu_s is None or agent.cpu_s_startup is None:
+        return None
+    return max(0.0, round(agent.cpu_s - agent.cpu_s_startup, 4))
 
 
 def _check_started(agents: list[Child]) -> None:
@@ -357,7 +395,7 @@ def _tracking(hub_summary: dict, tracker_summary: Path) -> dict | None:
 
 
 def format_summary(summary: dict) -> str:
-    """The launch summary as text: steps, error ROWs, step time, refusals, and each agent's pid and peak RSS."""
+    """The launch summary as text: steps, error ROWs, step time, refusals, each agent's pid, peak RSS and CPU."""
     from simhub.metrics import format_rows
 
     lines = [f"{summary['steps']} steps, {summary['mode']}, seed {summary['seed']}, fish {summary['fish']}"]
@@ -370,8 +408,10 @@ def format_summary(summary: dict) -> str:
         )
     if summary["rejected"]:
         lines.append(f"messages refused by the hub: {summary['rejected']}")
-    lines.append(f"{'agent':>5} {'pid':>8} {'peak RSS MB':>12}")
+    lines.append(f"{'agent':>5} {'pid':>8} {'peak RSS MB':>12} {'CPU s start-up':>15} {'CPU s steps':>12}")
     for a in summary["agents"]:
         rss = "?" if a["rss_mb"] is None else f"{a['rss_mb']:.1f}"
-        lines.append(f"{a['id']:>5} {a['pid']:>8} {rss:>12}")
+        startup = "?" if a.get("cpu_s_startup") is None else f"{a['cpu_s_startup']:.2f}"
+        steps = "?" if a.get("cpu_s_steps") is None else f"{a['cpu_s_steps']:.2f}"
+        lines.append(f"{a['id']:>5} {a['pid']:>8} {rss:>12} {startup:>15} {steps:>12}")
     return "\n".join(lines)

@@ -1,0 +1,52 @@
+"""The bare-Zenoh floor (benchmarks/bench_floor.py) runs and measures; a launch splits agent CPU at the first action."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from simhub.wire.messages import FishAction, FishObservation, HubStatus, SwarmState
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+
+import bench_floor  # noqa: E402
+
+SHOAL = [sys.executable, "-m", "shoal"]
+
+
+def test_the_floor_sends_the_runtimes_own_messages_for_each_fish():
+    payloads = bench_floor.runtime_payloads(3)
+    assert [FishObservation.decode(p).fish for p in payloads["obs"]] == [0, 1, 2]
+    assert [FishAction.decode(p).fish for p in payloads["action"]] == [0, 1, 2]
+    assert SwarmState.decode(payloads["state"]).fish == [0, 1, 2]
+    assert HubStatus.decode(payloads["status"]).fish == [0, 1, 2]
+
+
+def test_two_echoes_run_a_few_lockstep_steps_with_sane_figures_and_no_shoal_code_in_any_process():
+    floor = bench_floor.run_floor(2, steps=30)
+    assert floor["shoal_modules_in_children"] == []
+    assert floor["missed_answers"] == 0
+    assert 0 < floor["step_median_ms"] <= floor["step_p99_ms"] < 1000
+    assert floor["payload_bytes"]["obs"] > 300 and floor["payload_bytes"]["state"] > 300
+    assert all(0 < us < 100_000 for us in floor["cpu_us_per_message"].values())
+    assert 0 < floor["echo_startup_cpu_s"]["median"] < 10
+    assert floor["cpu_us_per_step"]["all"] == sum(floor["cpu_us_per_step"][k] for k in ("hub", "router", "echoes"))
+
+
+def test_the_launch_summary_splits_each_agents_cpu_into_start_up_and_steps():
+    out = subprocess.run(
+        [*SHOAL, "launch", "--fish", "2", "--policy", "classical", "--steps", "40", "--json"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr[-2000:]
+    summary = json.loads(out.stdout)
+    tick = 0.02  # cpu_s is read from /proc in clock ticks (user and system each truncated); the split is to the us
+    for a in summary["agents"]:
+        assert 0.05 < a["cpu_s_startup"] < a["cpu_s"] + tick  # the interpreter, imports and session cost something
+        assert 0 < a["cpu_s_steps"] < a["cpu_s_startup"]  # 40 steps cost less than starting
+        assert abs(a["cpu_s_startup"] + a["cpu_s_steps"] - a["cpu_s"]) < 2 * tick
+    assert summary["agents_cpu_s"]["startup"] == sum(a["cpu_s_startup"] for a in summary["agents"])
+    assert summary["agents_cpu_s"]["steps"] == sum(a["cpu_s_steps"] for a in summary["agents"])
+    assert "agent 1 | agent 1 first action: cpu_s" in out.stderr
