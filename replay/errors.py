@@ -14,7 +14,7 @@ from simhub.actions import STEP_HZ
 from simhub.config import ModelConfig, TaskConfig
 from simhub.errors import ShoalError
 from simhub.geometry import signed_distance_to_circle
-from simhub.metrics import WINDOWS, near_pairs, window_slice
+from simhub.metrics import WINDOWS, error_row, near_pairs, window_slice
 from simhub.observation import pairwise_distances
 
 OFF_CIRCLE_CM = 15.0
@@ -63,16 +63,11 @@ def fish_rows(part: list[dict], window: str, seed: int = 0, task: TaskConfig | N
     for i, fish in enumerate(part[0]["fish"]):
         worst = int(np.argmax(np.abs(d[:, i])))
         off = np.flatnonzero(np.abs(d[:, i]) > OFF_CIRCLE_CM)
-        err_t = float(tracking[:, i].mean())
-        err_f = float(formation[:, i].mean() / 2.0)
+        own = error_row(1, window, tracking[:, i : i + 1], formation[:, i : i + 1], 0)  # this fish's ROW
         rows.append(
             {
                 "id": int(fish),
-                "window": window,
-                "err_t": err_t,
-                "err_f": err_f,
-                "err_t_rms": float(np.sqrt(err_t)),
-                "err_f_rms": float(np.sqrt(err_f)),
+                **{k: own[k] for k in ("window", "err_t", "err_f", "err_t_rms", "err_f_rms")},
                 "worst_d_cm": float(d[worst, i]),
                 "worst_step": int(steps[worst]),
                 "worst_t_s": float(steps[worst] / STEP_HZ),

@@ -27,6 +27,7 @@ import zenoh
 from mcap.writer import CompressionType, Writer
 
 from replay.foxglove import SCHEMAS, SceneEncoder
+from replay.recording import HUB_METADATA
 from simhub.errors import ShoalError
 from simhub.wire.keys import Keys
 from simhub.wire.messages import MESSAGE_TYPES, LivelinessChange
@@ -36,7 +37,6 @@ log = logging.getLogger("shoal.record")
 PROFILE = "shoal"
 """The MCAP profile: the shoal protocol's JSON messages and schemas (docs/protocol.md), beside Foxglove's scene."""
 RUN_METADATA = "shoal.run"
-HUB_METADATA = "shoal.hub"
 FLUSH_S = 1.0
 CHUNK_BYTES = 4 << 20
 QUIET_S = 0.2

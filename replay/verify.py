@@ -34,8 +34,6 @@ CHECKS = ("controllers", "link", "simulator")
 """Every check a full verify runs, in order."""
 EXIT_CODES = {"ok": 0, "diverged": 1, "partial": 3}
 """`shoal replay verify`'s exit code per verdict (2 is bad input)."""
-DEFAULT_STALE_STEPS = 5
-"""The hub's default `--stale-steps`, assumed for a realtime recording that does not name its own."""
 
 
 @dataclass
@@ -150,7 +148,9 @@ def _verify_link(rec: Recording, states: list[dict], info: dict, verdict: Verdic
         verdict.skip("link", "no fish actions recorded")
         return
     lockstep = states[0].get("mode") == "lockstep"
-    stale = int(info.get("stale_steps") or DEFAULT_STALE_STEPS)
+    from simhub.hub import HubSettings
+
+    stale = int(info.get("stale_steps") or HubSettings().stale_steps)  # the hub's default if not recorded
     if not lockstep and info.get("stale_steps") is None:
         verdict.notes.append(f"link: the recording does not name the hub's --stale-steps; assumed {stale}")
     for state in states:

@@ -18,12 +18,10 @@ def rewrite(src: Path, dst: Path, change, keep_metadata: bool = True) -> Path:
             if channel.id not in ids:
                 sid = writer.register_schema(schema.name, schema.encoding, schema.data) if schema else 0
                 ids[channel.id] = writer.register_channel(channel.topic, channel.message_encoding, sid)
-            try:
-                value = json.loads(message.data)
-            except ValueError:  # not JSON (e.g. a scene in another encoding): kept as it is
+            if channel.message_encoding != "json":  # Foxglove's protobuf channels are copied as they are
                 writer.add_message(ids[channel.id], message.log_time, message.data, message.publish_time)
                 continue
-            changed = change(schema.name if schema else None, value)
+            changed = change(schema.name if schema else None, json.loads(message.data))
             if changed is not None:
                 writer.add_message(
                     ids[channel.id], message.log_time, json.dumps(changed).encode(), message.publish_time

@@ -12,7 +12,7 @@ from pathlib import Path
 import jsonschema
 import pytest
 from mcap.reader import make_reader
-from mcap.writer import Writer
+from mcap_edit import rewrite
 from procs import SHOAL
 
 from replay.info import info
@@ -106,29 +106,9 @@ def test_info_reports_the_run_and_its_error_rows():
     assert topics["shoal/swarm/state"]["messages"] == 101 and topics["shoal/fish/1/action"]["messages"] == 100
 
 
-def _rewrite(src: Path, dst: Path, change) -> None:
-    """Copy a recording, passing each (schema name, message dict) through `change`."""
-    with open(src, "rb") as f, open(dst, "wb") as out:
-        reader = make_reader(f)
-        writer = Writer(out)
-        writer.start(profile="shoal")
-        ids: dict = {}
-        for schema, channel, message in reader.iter_messages():
-            if channel.id not in ids:
-                sid = writer.register_schema(schema.name, schema.encoding, schema.data)
-                ids[channel.id] = writer.register_channel(channel.topic, channel.message_encoding, sid)
-            data = message.data  # Foxglove's protobuf channels are copied as they are
-            if channel.message_encoding == "json":
-                data = json.dumps(change(schema.name, json.loads(message.data))).encode()
-            writer.add_message(ids[channel.id], message.log_time, data, message.publish_time)
-        for m in reader.iter_metadata():
-            writer.add_metadata(m.name, m.metadata)
-        writer.finish()
-
-
 def test_a_recording_of_another_observation_layout_is_named_not_diverged(tmp_path):
     other = tmp_path / "layout2.mcap"
-    _rewrite(CLASSICAL, other, lambda name, d: {**d, "layout": 2} if name == "shoal.FishObservation" else d)
+    rewrite(CLASSICAL, other, lambda name, d: {**d, "layout": 2} if name == "shoal.FishObservation" else d)
     with pytest.raises(ShoalError, match="observation layout"):
         verify(other)
 
@@ -141,7 +121,7 @@ def test_a_changed_state_is_reported_with_step_fish_field_and_values(tmp_path):
             d["xy_cm"][1][0] += 1e-6
         return d
 
-    _rewrite(CLASSICAL, changed, move)
+    rewrite(CLASSICAL, changed, move)
     d = verify(changed).first_divergence
     assert (d["check"], d["step"], d["fish"], d["field"]) == ("simulator", 40, 1, "xy_cm")
 
