@@ -4,6 +4,12 @@ The client is `websockets`, not the SDK: it opens the Foxglove subprotocol, read
 the channel advertisements, subscribes, and decodes the binary message-data frames (opcode 1,
 subscription id uint32 LE, log time uint64 LE, payload) itself: JSON, or protobuf from the
 advertised schema.
+
+foxglove-sdk 0.30.3's server sends a new channel's advertisement before it registers the channel
+for subscriptions (rust/foxglove/src/websocket/connected_client.rs, advertise_channels), so a
+client that subscribes at once to a fish that just joined can be refused with the status
+"Unknown channel ID: N" (3 runs in 14 on this machine, when two ran at once). The client here subscribes again, as
+Foxglove users reconnect (docs/foxglove.md); every topic must still be served.
 """
 
 import asyncio
@@ -63,14 +69,24 @@ async def _receive(port: int, topics: tuple[str, ...], per_topic: int, timeout_s
         channels: dict[str, dict] = {}
         by_subscription: dict[int, str] = {}
         received: dict[str, list] = {t: [] for t in topics}
+        statuses: list[dict] = []
         while any(len(v) < per_topic for v in received.values()):
             try:
                 frame = await asyncio.wait_for(ws.recv(), max(0.0, deadline - loop.time()))
             except TimeoutError:
                 got = {t: len(v) for t, v in received.items()}
-                pytest.fail(f"timed out: advertised {sorted(channels)}, received {got}")
+                pytest.fail(f"timed out: advertised {sorted(channels)}, received {got}, statuses {statuses}")
             if isinstance(frame, str):
                 op = json.loads(frame)
+                if op["op"] == "status":
+                    statuses.append(op)
+                    refused = re.fullmatch(r"Unknown channel ID: (\d+)", op["message"])
+                    if refused:  # the SDK's race (module docstring): ask again, as a robust client does
+                        await asyncio.sleep(0.1)
+                        again = [{"id": i, "channelId": channels[t]["id"]} for i, t in by_subscription.items()
+                                 if channels[t]["id"] == int(refused[1])]  # fmt: skip
+                        if again:
+                            await ws.send(json.dumps({"op": "subscribe", "subscriptions": again}))
                 if op["op"] == "advertise":
                     new = [c for c in op["channels"] if c["topic"] in topics and c["topic"] not in channels]
                     for c in new:
