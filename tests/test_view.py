@@ -8,8 +8,8 @@ advertised schema.
 foxglove-sdk 0.30.3's server sends a new channel's advertisement before it registers the channel
 for subscriptions (rust/foxglove/src/websocket/connected_client.rs, advertise_channels), so a
 client that subscribes at once to a fish that just joined can be refused with the status
-"Unknown channel ID: N" (3 runs in 14 on this machine, when two ran at once). The client here subscribes again, as
-Foxglove users reconnect (docs/foxglove.md); every topic must still be served.
+"Unknown channel ID: N" (in 3 runs of 26 on this machine, and in one CI run). The client here
+subscribes again, as Foxglove users reconnect (docs/foxglove.md); every topic must still be served.
 """
 
 import asyncio
