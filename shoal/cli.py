@@ -81,7 +81,7 @@ def log_setup(verbose: bool = False) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """The `shoal` parser with one subparser per subcommand."""
-    from shoal.commands import learn, replay, runtime, simulate, view
+    from shoal.commands import camera, learn, replay, robot, runtime, simulate, view
 
     parser = Parser(prog="shoal", description="Circle formation of fish-like robots: simulate, control, record.")
     parser.add_argument("--version", action="version", version=f"shoal {__version__}")
@@ -91,6 +91,8 @@ def build_parser() -> argparse.ArgumentParser:
     learn.add_parsers(sub)
     replay.add_parsers(sub)
     view.add_parsers(sub)
+    camera.add_parsers(sub)
+    robot.add_parsers(sub)
     return parser
 
 
