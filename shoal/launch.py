@@ -69,7 +69,8 @@ class LaunchSettings:
     respawn: bool = False
     """Restart agents that die, with a back-off; the hub keeps their fish stopped meanwhile (--on-leave stop)."""
     secure: bool = False
-    """Per-fish credentials and access control in the router (simhub.wire.security)."""
+    """Per-fish credentials, certificates and access control in the router (simhub.wire.security); TLS
+    on the default endpoint or a given `tls/` one."""
     source: str = "hub"
     """'hub': the hub observes; 'tracker': the hub publishes camera frames and a tracker process observes."""
     hub_args: list[str] = field(default_factory=list)
@@ -92,11 +93,11 @@ class LaunchSettings:
             raise ShoalError(f"--view must be a TCP port 0..65535, got {self.view_port!r}")
 
 
-def free_endpoint() -> str:
-    """A tcp loopback endpoint on a port that was free a moment ago."""
+def free_endpoint(protocol: str = "tcp") -> str:
+    """A loopback endpoint (`tcp/` or `tls/`) on a port that was free a moment ago."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+        return f"{protocol}/127.0.0.1:{s.getsockname()[1]}"
 
 
 def peak_rss_mb(pid: int) -> float | None:
@@ -210,7 +211,7 @@ def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = N
 
     sink = sink or default_sink
     install_stop_signals(stop)
-    endpoint = settings.listen or free_endpoint()
+    endpoint = settings.listen or free_endpoint("tls" if settings.secure else "tcp")
     children: list[Child] = []
     agents: list[Child] = []
     restarts: dict[int, int] = {}
@@ -221,7 +222,8 @@ def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = N
         if settings.secure:
             from simhub.wire.security import make_keys
 
-            files = make_keys(Path(tmp) / "keys", settings.fish, endpoint, settings.namespace)
+            tls = endpoint.startswith("tls/")  # the default secure endpoint; a given tcp/ --listen: credentials only
+            files = make_keys(Path(tmp) / "keys", settings.fish, endpoint, settings.namespace, tls=tls)
             creds = {role: ["--config", str(path)] for role, path in files.items()}
         try:
             router = Child("router", ["router", "--listen", endpoint, *creds.get("router", [])], sink)

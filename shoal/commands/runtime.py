@@ -46,7 +46,7 @@ def add_parsers(sub) -> None:
     from simhub.hub import ON_LEAVE, OUTPUTS, HubSettings
     from simhub.swarm import SwarmSettings
     from simhub.wire.messages import MODES
-    from simhub.wire.session import DEFAULT_ENDPOINT
+    from simhub.wire.session import DEFAULT_ENDPOINT, DEFAULT_TLS_ENDPOINT
     from tracker.config import TrackerConfig
 
     router = sub.add_parser("router", help="the embedded Zenoh router every process connects to")
@@ -153,10 +153,16 @@ def add_parsers(sub) -> None:
     connect_options(record)
     record.set_defaults(func=cmd_record)
 
-    keys = sub.add_parser("keys", help="per-fish credentials and the router's access control (for --secure)")
+    keys = sub.add_parser("keys", help="per-fish credentials, certificates and the router's access control")
     keys.add_argument("--fish", type=int, required=True, help="fish ids 0..N-1 get a credential each")
     keys.add_argument("-o", "--output", required=True, help="folder to write them to")
-    keys.add_argument("--listen", default=DEFAULT_ENDPOINT, help=f"the router's endpoint (default {DEFAULT_ENDPOINT})")
+    keys.add_argument(
+        "--listen", help=f"the router's endpoint (default {DEFAULT_ENDPOINT}, --tls: {DEFAULT_TLS_ENDPOINT})"
+    )
+    keys.add_argument("--tls", action="store_true",
+                      help="also a CA and a certificate per process; the router takes only mutual TLS")  # fmt: skip
+    keys.add_argument("--router-name", action="append", default=[], metavar="HOST",
+                      help="--tls: a further address or DNS name clients reach the router by, repeatable")  # fmt: skip
     keys.add_argument("--namespace", default=h.namespace, help=f"key prefix of the swarm (default {h.namespace})")
     keys.set_defaults(func=cmd_keys)
 
@@ -345,13 +351,23 @@ def cmd_record(args: argparse.Namespace) -> int:
 
 def cmd_keys(args: argparse.Namespace) -> int:
     """Per-fish credentials and the router's access-control config."""
-    from simhub.wire.security import make_keys
+    from simhub.wire.security import endpoint_host, make_keys
+    from simhub.wire.session import DEFAULT_ENDPOINT, DEFAULT_TLS_ENDPOINT
 
-    files = make_keys(args.output, args.fish, args.listen, args.namespace)
-    print(f"wrote credentials and configs for {args.fish} fish to {args.output}:")
+    if args.router_name and not args.tls:
+        raise ShoalError(f"--router-name {args.router_name[0]!r} names the router in its certificate: it needs --tls")
+    listen = args.listen or (DEFAULT_TLS_ENDPOINT if args.tls else DEFAULT_ENDPOINT)
+    files = make_keys(args.output, args.fish, listen, args.namespace, tls=args.tls, router_names=args.router_name)
+    if args.tls and endpoint_host(listen) in ("0.0.0.0", "::") and args.router_name:
+        listen = f"tls/{args.router_name[0]}:{listen.rpartition(':')[2]}"  # what a client connects to
+    what = "credentials, certificates" if args.tls else "credentials"
+    print(f"wrote {what} and configs for {args.fish} fish to {args.output}; the router is reached at {listen}:")
     print(f"  shoal router --config {files['router']}")
-    print(f"  shoal hub --config {files['hub']} ...;  shoal agent --id I --config {args.output}/fish-I.json5 ...")
-    print(f"  recorder, tracker, shoal formation: --config {files['operator']}")
+    print(f"  shoal hub --connect {listen} --config {files['hub']} ...")
+    print(f"  shoal agent --id I --connect {listen} --config {args.output}/fish-I.json5 ...")
+    print(f"  recorder, tracker, shoal formation: --connect {listen} --config {files['operator']}")
+    if args.tls:
+        print(f"  keep {Path(args.output) / 'ca.key'} away from the robots: it signs new certificates")
     return 0
 
 

@@ -17,7 +17,14 @@ def run_router(
     multicast: bool = False,
     stop: threading.Event | None = None,
 ) -> None:
-    """Serve as the swarm's router until `stop` is set (the caller decides what sets it, e.g. SIGTERM)."""
+    """Serve as the swarm's router until `stop` is set (the caller decides what sets it, e.g. SIGTERM).
+
+    With RUST_LOG set (e.g. `RUST_LOG=warn`) Zenoh's own log goes to stderr: why a TLS handshake
+    or a credential was refused is only said there.
+    """
+    import zenoh
+
+    zenoh.try_init_log_from_env()
     endpoints = listen or ([] if config_file else [DEFAULT_ENDPOINT])
     conf = zenoh_config("router", listen=endpoints, config_file=config_file, multicast=multicast)
     stop = stop or threading.Event()

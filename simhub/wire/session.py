@@ -17,6 +17,8 @@ from simhub.errors import ShoalError
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 """Where `shoal router` listens and every other process connects unless told otherwise."""
+DEFAULT_TLS_ENDPOINT = "tls/" + DEFAULT_ENDPOINT.partition("/")[2]
+"""The same over TLS: where `shoal keys --tls` has the router listen unless told otherwise."""
 CONNECT_TIMEOUT_S = 5.0
 """How long a client waits for its router before giving up with an error."""
 
@@ -71,7 +73,15 @@ def open_session(conf, what: str = "session"):
         except Exception:  # noqa: BLE001 - only for the message
             endpoints = []
         where = ", ".join(endpoints) or "the configured endpoints"
-        hint = " (is `shoal router` running there?)" if "connect" in text.lower() else ""
+        hint = ""
+        if "connect" in text.lower():
+            tls = any(e.startswith("tls/") for e in endpoints)
+            # A refused certificate looks like a timeout from here: the handshake is retried until it.
+            hint = (
+                " (is `shoal router` running there, and is this config's certificate one of its CA? `shoal keys --tls`)"
+                if tls
+                else " (is `shoal router` running there?)"
+            )
         raise ShoalError(f"{what}: cannot open a Zenoh session on {where}: {text}{hint}") from None
 
 
