@@ -28,6 +28,10 @@ class Keys:
         """Fish to hub: the CPG action answering one observation."""
         return f"{self.namespace}/fish/{fish}/action"
 
+    def telemetry(self, fish: int | str) -> str:
+        """Radio bridge to all: fish `fish`'s robot's replies (acknowledged command, battery, joint angles)."""
+        return f"{self.namespace}/fish/{fish}/telemetry"
+
     def alive(self, fish: int | str) -> str:
         """The liveliness token a fish's controller holds while it runs."""
         return f"{self.namespace}/fish/{fish}/alive"

@@ -305,10 +305,52 @@ class TrackedPoses(Message, tag="shoal.TrackedPoses"):
     ]
 
 
+Commander = Literal["agent", "bridge", "unknown"]
+COMMANDERS: tuple[str, ...] = get_args(Commander)
+JointAngles = Annotated[
+    list[Annotated[float, Meta(ge=-10, le=10, description="rad")]],
+    Meta(min_length=3, max_length=3, description="theta_1..3 = X_i + R_i sin(Phi_i), head to tail"),
+]
+FrameCounts = Annotated[
+    dict[Annotated[str, Meta(max_length=32)], Annotated[int, Meta(ge=0)]],
+    Meta(max_length=32, description="frames dropped so far, by reason (docs/bridge.md)"),
+]
+
+
+class FishTelemetry(Message, tag="shoal.FishTelemetry"):
+    """Radio bridge to all: one reply of fish I's robot (its acknowledged command, battery, joint angles)."""
+
+    fish: FishId
+    stamp: Stamp
+    robot_time_s: Annotated[float, Meta(ge=0, le=2**32 / 1000, description="the robot's clock at the reply, s")]
+    acked_seq: Annotated[
+        int, Meta(ge=0, le=2**32 - 1, description="sequence number of the command frame applied; 0 = none yet")
+    ]
+    acked_step: Annotated[
+        int, Meta(ge=-1, description="observation step of the action that frame carried; -1 if none or unknown")
+    ]
+    commanded_by: Annotated[
+        Commander,
+        Meta(
+            description="who sent that frame: 'agent' (a fish/I/action), 'bridge' (its watchdog's safe stop), 'unknown'"
+        ),
+    ]
+    action: Annotated[ActionIndex, Meta(description="the action index the robot applies (-1 = safe stop)")]
+    joint_rad: JointAngles
+    battery_v: Annotated[float, Meta(ge=0, le=100, description="battery voltage, V")]
+    robot_watchdog: Annotated[bool, Meta(description="true when the robot stopped itself: no valid command lately")]
+    round_trip_s: Annotated[
+        Annotated[float, Meta(ge=0, le=1e6)] | None,
+        Meta(description="command frame written to this reply read, s; null unless this reply is the first to ack it"),
+    ]
+    robot_rejected: Annotated[FrameCounts, Meta(description="command frames the robot dropped, by reason")]
+    bridge_rejected: Annotated[FrameCounts, Meta(description="reply frames the bridge dropped, by reason")]
+
+
 MESSAGE_TYPES: dict[str, type[Message]] = {}
 for _cls in (
     FishObservation, FishAction, FormationMessage, SwarmState, HubStatus, LivelinessChange, CameraFrame, StartPoses,
-    TrackedPoses,
+    TrackedPoses, FishTelemetry,
 ):  # fmt: skip
     _cls.TYPE = _cls.__struct_config__.tag  # type: ignore[assignment]
     _cls.FIELDS = tuple(f for f in _cls.__struct_fields__ if f != "version")
