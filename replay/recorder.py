@@ -6,7 +6,9 @@ seconds, so a recorder killed mid-run loses at most about that much (`shoal repl
 recover` keeps the rest). Beside the raw channels, each swarm state is also drawn as a
 `foxglove.SceneUpdate` on `/foxglove/scene` with the `world` -> `pool` `foxglove.FrameTransform`
 on `/tf` (replay.foxglove): those two channels carry the Foxglove SDK's protobuf schemas and
-encoding, the shoal channels JSON and their JSON Schemas. Run metadata goes in MCAP metadata records:
+encoding, the shoal channels JSON and their JSON Schemas; the camera's images (`NAMESPACE/camera/image`,
+simhub.render) are `foxglove.CompressedImage` (JPEG) as they came, under the SDK's schema. Run metadata goes
+in MCAP metadata records:
 `shoal.run` at the start (what the recorder was told), `shoal.hub` at the end (the hub's
 last status: seed, mode, dynamics, members).
 
@@ -24,11 +26,13 @@ from collections import deque
 from pathlib import Path
 
 import zenoh
+from foxglove.messages import CompressedImage
 from mcap.writer import CompressionType, Writer
 
 from replay.foxglove import SCHEMAS, SceneEncoder
 from replay.recording import HUB_METADATA
 from simhub.errors import ShoalError
+from simhub.render import image_key
 from simhub.wire.keys import Keys
 from simhub.wire.messages import MESSAGE_TYPES, LivelinessChange
 
@@ -45,6 +49,7 @@ SHUTDOWN_S = 2.0
 """From stop (SIGTERM) to exit at most this long: the file is finished first, then the session may take what is left."""
 FINISH_RESERVE_S = 0.6
 """Of SHUTDOWN_S, kept for finishing the file and undeclaring (the quiet wait ends earlier if it must)."""
+IMAGE_SCHEMA = CompressedImage.get_schema()
 _TYPE_PREFIX = b'{"type":"'
 _STAMP = re.compile(rb'"stamp":([-+0-9.eE]{1,32})')
 _NEIGHBOURS = re.compile(rb'"fish":(\d+).*"neighbours":\[(\d+),(\d+)\]')
@@ -79,13 +84,17 @@ def message_stamp_ns(payload: bytes) -> int | None:
 class Recorder:
     """Writes samples handed over by Zenoh callbacks to one MCAP file."""
 
-    def __init__(self, path: str | Path, meta: dict[str, str] | None = None, flush_s: float = FLUSH_S) -> None:
+    def __init__(
+        self, path: str | Path, meta: dict[str, str] | None = None, flush_s: float = FLUSH_S, image_topic: str = ""
+    ) -> None:
         self.path = Path(path)
         if self.path.is_dir():
             raise ShoalError(f"record output {str(self.path)!r} is a folder: give a file name, e.g. run.mcap")
         if self.path.exists():
             raise ShoalError(f"record output {str(self.path)!r} exists: choose another name or delete it first")
         self.flush_s = flush_s
+        self.image_topic = image_topic
+        """The key of the camera's images (protobuf, not JSON); '' for none."""
         self.meta = {k: str(v) for k, v in (meta or {}).items()}
         self.pending: deque[tuple[str, bytes, int]] = deque()
         self.counts: dict[str, int] = {}
@@ -133,12 +142,12 @@ class Recorder:
             self._channels[key] = channel
         return channel
 
-    def _foxglove_channel_id(self, topic: str) -> int:
+    def _foxglove_channel_id(self, topic: str, schema=None) -> int:
         """The channel of a Foxglove topic, registered with the SDK's schema and encoding (protobuf)."""
-        key = (topic, SCHEMAS[topic].name)
+        schema = schema or SCHEMAS[topic]
+        key = (topic, schema.name)
         channel = self._channels.get(key)
         if channel is None:
-            schema = SCHEMAS[topic]
             schema_id = self._writer.register_schema(schema.name, schema.encoding, schema.data)
             channel = self._writer.register_channel(topic, schema.encoding, schema_id)
             self._channels[key] = channel
@@ -146,6 +155,11 @@ class Recorder:
 
     def write(self, topic: str, payload: bytes, log_time_ns: int) -> None:
         """Write one sample; a swarm state also gets its Foxglove scene."""
+        if topic == self.image_topic:
+            self._writer.add_message(self._foxglove_channel_id(topic, IMAGE_SCHEMA), log_time_ns, payload, log_time_ns)
+            self.counts[topic] = self.counts.get(topic, 0) + 1
+            self.written += 1
+            return
         kind = message_type(payload)
         publish = message_stamp_ns(payload) or log_time_ns
         self._writer.add_message(self._channel_id(topic, kind), log_time_ns, payload, publish)
@@ -213,7 +227,8 @@ def run_recorder(
     """Record until `stop` is set; returns message counts."""
     stop = stop or threading.Event()
     ns = Keys(namespace)
-    recorder = Recorder(path, {"namespace": namespace, "keys": json.dumps(keys or [ns.everything]), **(meta or {})})
+    run = {"namespace": namespace, "keys": json.dumps(keys or [ns.everything]), **(meta or {})}
+    recorder = Recorder(path, run, image_topic=image_key(namespace))
     subscribers = [session.declare_subscriber(k, recorder.on_sample) for k in (keys or [ns.everything])]
     subscribers.append(session.liveliness().declare_subscriber(ns.everything, recorder.on_liveliness, history=True))
     log.info("recording %s to %s", ", ".join(keys or [ns.everything]), path)

@@ -26,6 +26,7 @@ from simhub.actions import STEP_HZ
 from simhub.camera import CameraError
 from simhub.errors import ShoalError, require_choice, require_positive
 from simhub.formation import POOL_CENTRE_CM, Formation, slot_list
+from simhub.render import SyntheticCamera, VideoSettings, image_key
 from simhub.swarm import SwarmSettings, SwarmSim
 from simhub.wire.cpg import check_action_cpg
 from simhub.wire.keys import DEFAULT_NAMESPACE, Keys
@@ -35,7 +36,7 @@ from simhub.wire.session import RejectLog
 
 log = logging.getLogger("shoal.hub")
 
-OUTPUTS = ("observations", "detections")
+OUTPUTS = ("observations", "detections", "video")
 ON_LEAVE = ("remove", "stop")
 STATUS_PERIOD_S = 1.0
 """The hub's status is republished this often (and on every change of phase or membership), for processes that come
@@ -79,7 +80,9 @@ class HubSettings:
     """When a controller's token goes: 'remove' the fish (the formation re-spaces) or 'stop' it in place
     (it gets the safe stop every step and resumes when a controller with its id comes back)."""
     output: str = "observations"
-    """'observations': each fish's observation; 'detections': camera frames for a tracker (simhub.camera)."""
+    """'observations': each fish's observation; 'detections': camera frames (simhub.camera); 'video': images."""
+    video: VideoSettings = field(default_factory=VideoSettings)
+    """With 'video': the synthetic camera's images, for `shoal camera --images` (simhub.render, docs/camera.md)."""
 
     def __post_init__(self) -> None:
         require_choice("mode", self.mode, MODES)
@@ -199,12 +202,15 @@ class HubNode:
         self.inbox = HubInbox(self.keys, self.rejects)
         self.lockstep = settings.mode == "lockstep"
         self.detections = settings.output == "detections"
+        swarm = settings.swarm
+        self.images = SyntheticCamera(settings.video, swarm.seed, swarm.model) if settings.output == "video" else None
         self._block = zenoh.CongestionControl.BLOCK  # DROP (zenoh's default) loses messages in bursts
         keys, inbox = self.keys, self.inbox
         self.state_pub = session.declare_publisher(keys.state, congestion_control=self._block)
         self.status_pub = session.declare_publisher(keys.hub_status)
         self.formation_pub = session.declare_publisher(keys.formation, allowed_destination=zenoh.Locality.REMOTE)
-        self.camera_pub = session.declare_publisher(keys.detections, express=True, congestion_control=self._block)
+        camera_key = keys.detections if self.images is None else image_key(keys.namespace)
+        self.camera_pub = session.declare_publisher(camera_key, express=True, congestion_control=self._block)
         self.start_pub = session.declare_publisher(keys.start_poses, congestion_control=self._block)
         self.obs_pubs: dict[int, object] = {}
         self.subscribers = [
@@ -253,6 +259,9 @@ class HubNode:
             frame, truth = sim.camera(time.time())
             self.camera_pub.put(frame.encode())
             self.camera_error.add(frame.detections, truth, {f: xy for f, (xy, _) in sim.true_poses().items()})
+            return
+        if self.images is not None:  # the rendered image of the true poses (its video file is finished at exit)
+            self.camera_pub.put(**self.images.frame(sim.step, sim.true_poses(), time.time()))
             return
         for msg in sim.observations(time.time()):
             self.obs_pubs[msg.fish].put(msg.encode())
@@ -369,7 +378,7 @@ class HubNode:
         now = time.monotonic()
         if now - self._last_status > STATUS_PERIOD_S:
             self.publish_status()
-        if self.detections and now - self._last_formation > FORMATION_PERIOD_S:
+        if self.settings.output != "observations" and now - self._last_formation > FORMATION_PERIOD_S:
             self.publish_formation()
 
     def _ready(self, waited_since: float) -> bool:

@@ -44,6 +44,7 @@ def add_parsers(sub) -> None:
     from simhub.camera import CameraConfig
     from simhub.formation import POOL_CENTRE_CM
     from simhub.hub import ON_LEAVE, OUTPUTS, HubSettings
+    from simhub.render import VideoSettings
     from simhub.swarm import SwarmSettings
     from simhub.wire.messages import MODES
     from simhub.wire.session import DEFAULT_ENDPOINT, DEFAULT_TLS_ENDPOINT
@@ -76,6 +77,11 @@ def add_parsers(sub) -> None:
     _camera_options(hub, "camera: ")
     hub.add_argument("--heading-missing-rate", type=float, default=default_of(CameraConfig, "heading_missing_rate"),
                      help="camera: detections without heading")  # fmt: skip
+    hub.add_argument("--resolution", default="x".join(map(str, default_of(VideoSettings, "resolution"))),
+                     help="--output video: image size WIDTHxHEIGHT (default %(default)s)")  # fmt: skip
+    hub.add_argument("--video-file", help="--output video: also write the frames to this .mp4 or .avi file")
+    hub.add_argument("--occlusion-rate", type=float, default=default_of(VideoSettings, "occlusion_rate"),
+                     help="--output video: chance of an occluder in each 4 s (default %(default)g)")  # fmt: skip
     hub.add_argument("--summary", help="write the run summary (JSON) to this file")
     hub.add_argument("--plot", help="PNG of the run since the last membership or formation change")
     hub.add_argument("--json", action="store_true", help="print the summary as one JSON object")
@@ -187,6 +193,7 @@ def cmd_hub(args: argparse.Namespace) -> int:
     from simhub import ModelConfig
     from simhub.camera import CameraConfig
     from simhub.hub import HubSettings, run_hub
+    from simhub.render import VideoSettings, resolution_arg
     from simhub.swarm import SwarmSettings
     from simhub.wire.session import client_session
 
@@ -208,6 +215,8 @@ def cmd_hub(args: argparse.Namespace) -> int:
         swarm=swarm, mode=args.mode, hz=args.hz, steps=args.steps, duration_s=args.duration, min_fish=args.min_fish,
         start_timeout_s=args.start_timeout, deadline_s=args.deadline, stale_steps=args.stale_steps,
         namespace=args.namespace, output=args.output, on_leave=args.on_leave,
+        video=VideoSettings(resolution_arg(args.resolution), occlusion_rate=args.occlusion_rate,
+                            video_file=args.video_file),
     )  # fmt: skip
     with client_session(args.connect, "shoal hub", args.config) as session:
         print("hub ready", flush=True)
