@@ -144,6 +144,9 @@ class TaskConfig:
     """Fraction of episodes whose fish all start inside one sector of width ~ U(bunched_arc_range_rad)."""
     bunched_arc_range_rad: tuple[float, float] = (np.pi / 36, np.pi / 3)
     """Width of that sector (5..60 deg)."""
+    unordered_start_fraction: float = 0.0
+    """Under start_order 'slot': the fraction of episodes whose fish start in any cyclic order instead, so that
+    training sees fish that must pass a neighbour to reach their slots."""
 
     def __post_init__(self) -> None:
         require_positive("perceptual_radius_cm", self.perceptual_radius_cm)
@@ -155,7 +158,7 @@ class TaskConfig:
         require_choice("slot_sampling", self.slot_sampling, SLOT_SAMPLING)
         require_positive("min_arc_rad", self.min_arc_rad)
         require_positive("tracking_weight", self.tracking_weight)
-        for name in ("pair_arcs_fraction", "wide_start_fraction", "bunched_start_fraction"):
+        for name in ("pair_arcs_fraction", "wide_start_fraction", "bunched_start_fraction", "unordered_start_fraction"):
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise ShoalError(f"{name} must be a fraction in [0, 1], got {value!r}")

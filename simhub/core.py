@@ -46,6 +46,8 @@ _ARC_CHANNELS = (13, 14, 15)
 """Equal arcs (training): whether, the arc a, which fish closes; on the first fish's lane, per environment."""
 _BUNCH_CHANNELS = (16, 17, 18)
 """A bunched start (training): whether, the sector's width, where it starts; first fish's lane, per environment."""
+_ORDER_CHANNELS = (19,)
+"""An unordered start (training): whether; first fish's lane, per environment."""
 
 
 def _slots_from_arcs(arcs: np.ndarray) -> np.ndarray:
@@ -160,6 +162,7 @@ class Pool:
         self._wide_lanes = noise.lane_keys(self.fish_ids, _WIDE_CHANNELS)
         self._arc_lanes = noise.lane_keys(self.fish_ids[:1], _ARC_CHANNELS)
         self._bunch_lanes = noise.lane_keys(self.fish_ids[:1], _BUNCH_CHANNELS)
+        self._order_lanes = noise.lane_keys(self.fish_ids[:1], _ORDER_CHANNELS)
         self._radius_lane = noise.lane_keys(np.array([noise.EPISODE_LANE]), (0,))
         self.dynamics = make_dynamics(self.model)
         self._fixed_formation = formation
@@ -259,6 +262,9 @@ class Pool:
             # Random angular positions, given to the fish in the cyclic order of their slots.
             rank = np.argsort(np.argsort(np.mod(self.slot_angles_rad * s, TWO_PI), axis=-1), axis=-1)
             theta = s * np.take_along_axis(np.sort(angles, axis=-1), rank, axis=-1)
+            if task.unordered_start_fraction > 0:
+                unordered = noise.uniforms(key, self._order_lanes)[:, 0, 0] < task.unordered_start_fraction
+                theta = np.where(unordered[:, None], angles, theta)
         else:
             theta = angles
         d_i, alpha_i = start_offsets(u[..., 1], u[..., 2], task)

@@ -49,6 +49,8 @@ class TrainSettings:
     """Those fish start with d_i ~ U(-wide_offset_cm, wide_offset_cm)."""
     bunched_start_fraction: float = 0.3
     """Fraction of episodes whose fish start bunched in one sector of 5 to 60 degrees (crowded starts)."""
+    unordered_start_fraction: float = 0.0
+    """Fraction of episodes whose fish start in any cyclic order, not their slots' (they must pass to recover)."""
     dynamics: str = "table"
     """Fish model dynamics: 'table', 'cpg', 'reference', 'reference-b' or 'learned:MODEL' (simhub.dynamics)."""
     motion_noise_direction: str = "uniform"
@@ -118,6 +120,7 @@ class TrainSettings:
             wide_start_fraction=self.wide_start_fraction,
             wide_offset_range_cm=(-self.wide_offset_cm, self.wide_offset_cm),
             bunched_start_fraction=self.bunched_start_fraction,
+            unordered_start_fraction=self.unordered_start_fraction,
         )
 
 
