@@ -15,7 +15,7 @@ from shoal.launch import free_endpoint
 from simhub.errors import ShoalError
 from simhub.observation import OBS_LAYOUT_VERSION, OBS_SIZE
 from simhub.wire.cpg import cpg_parameters
-from simhub.wire.messages import FishAction, FishObservation
+from simhub.wire.messages import FishAction, FishObservation, FishTelemetry
 from simhub.wire.security import make_keys
 from simhub.wire.session import open_session, zenoh_config
 
@@ -148,6 +148,42 @@ def test_one_fishs_certificate_with_another_fishs_password_steers_no_fish(tls_ro
             _until_delivered(lambda: fish0.put("shoal/fish/0/action", genuine.encode()), actions,
                              lambda got: any(a.step == 5 for a in got), "fish 0's genuine action")  # fmt: skip
         assert all(a.step != 999 for a in actions.items)
+
+
+def test_a_bridge_certificate_hears_its_fish_and_speaks_only_its_telemetry(tls_router):
+    endpoint, files, _ = tls_router
+    with (
+        _open(endpoint, files["operator"], "operator") as operator,
+        _open(endpoint, files["fish-1"], "fish 1") as fish,
+        _open(endpoint, files["bridge-1"], "bridge 1") as bridge,
+    ):
+        telemetry = Inbox(operator, "shoal/fish/*/telemetry", FishTelemetry)
+        actions_at_operator = Inbox(operator, "shoal/fish/*/action", FishAction)
+        heard = Inbox(bridge, "shoal/fish/1/action", FishAction)
+        overheard = Inbox(bridge, "shoal/fish/0/action", FishAction)
+        action = FishAction(fish=1, step=3, stamp=time.time(), action=12, cpg=cpg_parameters(12), source="policy")
+        _until_delivered(lambda: fish.put("shoal/fish/1/action", action.encode()), heard,
+                         lambda got: any(a.step == 3 for a in got), "fish 1's action at its bridge")  # fmt: skip
+        # the operator's subscriptions (telemetry declared first) are in place too: a forgery would reach them
+        assert actions_at_operator.wait(lambda got: any(a.step == 3 for a in got))
+        forged = FishAction(fish=1, step=999, stamp=time.time(), action=0, cpg=cpg_parameters(0), source="policy")
+        for _ in range(20):
+            bridge.put("shoal/fish/1/action", forged.encode())  # a bridge may not steer its fish
+            bridge.put("shoal/fish/0/telemetry", _telemetry(0).encode())  # nor speak for another robot
+            fish.put("shoal/fish/1/telemetry", _telemetry(1, battery_v=1.0).encode())  # nor may the agent
+        _until_delivered(lambda: bridge.put("shoal/fish/1/telemetry", _telemetry(1).encode()), telemetry,
+                         lambda got: any(t.fish == 1 for t in got), "bridge 1's telemetry")  # fmt: skip
+        assert all(t.fish == 1 and t.battery_v == 8.4 for t in telemetry.items)
+        assert all(a.step != 999 for a in actions_at_operator.items) and overheard.items == []
+
+
+def _telemetry(fish: int, battery_v: float = 8.4) -> FishTelemetry:
+    counts = {"corrupt": 0, "invalid": 0, "stale": 0}
+    return FishTelemetry(
+        fish=fish, stamp=time.time(), robot_time_s=1.0, acked_seq=1, acked_step=3, commanded_by="agent", action=12,
+        joint_rad=[0.0, 0.0, 0.0], battery_v=battery_v, robot_watchdog=False, round_trip_s=None,
+        robot_rejected=counts, bridge_rejected=counts,
+    )  # fmt: skip
 
 
 def test_shoal_keys_tls_writes_a_ca_whose_certificates_name_each_role_and_the_router(tmp_path):

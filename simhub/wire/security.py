@@ -3,10 +3,11 @@
 `make_keys` writes a folder: `credentials.txt` (the router's user:password dictionary),
 `router.json5` (listen endpoint, user-password authentication, access control with default
 deny), and one client config per role: `fish-{i}.json5` for each fish, `hub.json5`, and
-`operator.json5` (recorder, tracker, `shoal formation`, viewers). Zenoh enforces it in the
-router: fish i's credential may publish only `fish/i/action`, hold only the token
-`fish/i/alive`, ask only whether that token exists, and subscribe only to `fish/i/obs`; a
-session without a valid credential cannot connect at all.
+`operator.json5` (recorder, tracker, `shoal formation`, viewers), and `bridge-{i}.json5` for robot
+i's radio bridge. Zenoh enforces it in the router: fish i's credential may publish only
+`fish/i/action`, hold only the token `fish/i/alive`, ask only whether that token exists, and
+subscribe only to `fish/i/obs`; bridge i's may subscribe only to `fish/i/action` and publish
+only `fish/i/telemetry`; a session without a valid credential cannot connect at all.
 
 With `tls=True` the folder also holds a certificate authority (`ca.crt`; its key `ca.key`
 stays with whoever made the folder), a certificate for the router (its addresses as subject
@@ -71,6 +72,15 @@ def access_control(n_fish: int, namespace: str = "shoal", tls: bool = False) -> 
         rules += fish_rules
         subjects.append(_subject(f"fish-{i}", tls))
         policies.append({"rules": [r["id"] for r in fish_rules], "subjects": [f"fish-{i}"]})
+        bridge_rules = [  # robot i's radio bridge: hears fish i's actions, speaks only its telemetry
+            _rule(f"bridge-{i}-act", ["ingress"], ["declare_subscriber"], [keys.action(i)]),
+            _rule(f"bridge-{i}-act-in", ["egress"], ["put"], [keys.action(i)]),
+            _rule(f"bridge-{i}-declarations", ["egress"], ["declare_subscriber"], [keys.everything]),
+            _rule(f"bridge-{i}-telemetry", ["ingress"], ["put"], [keys.telemetry(i)]),
+        ]
+        rules += bridge_rules
+        subjects.append(_subject(f"bridge-{i}", tls))
+        policies.append({"rules": [r["id"] for r in bridge_rules], "subjects": [f"bridge-{i}"]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}
 
 
@@ -220,7 +230,7 @@ def make_keys(
             _name(name)
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
-    roles = [*PRIVILEGED, *(f"fish-{i}" for i in range(n_fish))]
+    roles = [*PRIVILEGED, *(f"fish-{i}" for i in range(n_fish)), *(f"bridge-{i}" for i in range(n_fish))]
     passwords = {role: secrets.token_urlsafe(18) for role in ["router", *roles]}
     dictionary = folder / "credentials.txt"
     dictionary.write_text("".join(f"{role}:{passwords[role]}\n" for role in roles))
