@@ -32,7 +32,7 @@ from foxglove.messages import (
     Vector3,
 )
 
-from simhub.actions import N_ACTIONS, action
+from simhub.actions import action_name
 from simhub.config import BODY_LENGTH_CM, ModelConfig, TaskConfig
 
 SCENE_UPDATE = "foxglove.SceneUpdate"
@@ -124,14 +124,9 @@ def slot_points_cm(state: dict) -> list[tuple[float, float]]:
     return [(cx + r * math.cos(a + turn), cy + r * math.sin(a + turn)) for a in slots]
 
 
-ACTION_NAMES = tuple(action(i).name for i in range(N_ACTIONS))
-
-
-def action_name(index: int | None) -> str:
-    """The name of an action index ('middle/straight'), 'safe stop' for -1, 'none' after the last step."""
-    if index is None:
-        return "none"
-    return ACTION_NAMES[index] if 0 <= index < N_ACTIONS else "safe stop"
+def scene_action_name(index: int | None) -> str:
+    """The name of an action (simhub.actions.action_name), 'none' after the last step."""
+    return "none" if index is None else action_name(index)
 
 
 class SceneEncoder:
@@ -200,9 +195,8 @@ class SceneEncoder:
             )  # fmt: skip
         actions = state.get("action") or [None] * len(state["fish"])
         meta = [KeyValuePair(key="step", value=str(state["step"]))]
-        meta += [
-            KeyValuePair(key=f"action {f}", value=action_name(a)) for f, a in zip(state["fish"], actions, strict=False)
-        ]
+        named = zip(state["fish"], actions, strict=False)
+        meta += [KeyValuePair(key=f"action {f}", value=scene_action_name(a)) for f, a in named]
         return SceneEntity(
             timestamp=when, frame_id=POOL_FRAME, id="fish", cubes=cubes, arrows=arrows, texts=texts, metadata=meta
         )

@@ -6,17 +6,15 @@ import numpy as np
 
 from replay.errors import recorded_states
 from replay.recording import Recording, read_recording
-from simhub.actions import STEP_HZ, STOP, action
+from simhub.actions import STEP_HZ, STOP, action_name
 from simhub.errors import ShoalError
 from simhub.geometry import signed_distance_to_circle
 from simhub.observation import OBS_FIELDS
 
 
-def action_name(index: int | None) -> str | None:
-    """'high/sharp_left' for an action index, 'safe_stop' for the safe stop, None for no action."""
-    if index is None:
-        return None
-    return "safe_stop" if index == STOP else action(index).name
+def _name(index: int | None) -> str | None:
+    """The action's name (simhub.actions.action_name), None for no action."""
+    return None if index is None else action_name(index)
 
 
 def show(
@@ -89,7 +87,7 @@ def _row(state: dict, fish: int, hz: float, obs: dict | None, published: dict | 
         "obs": None if obs is None else dict(zip(OBS_FIELDS, obs["values"], strict=True)),
         "neighbours": None if obs is None else obs["neighbours"],
         "action": applied,
-        "action_name": action_name(applied),
+        "action_name": _name(applied),
         "source": source,
         "late": late,
     }

@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from simhub.actions import action_name
 from simhub.config import TaskConfig
 from simhub.errors import ShoalError
 from simhub.formation import Formation
@@ -106,7 +107,7 @@ ACTION_SCHEMA = _schema(
     {
         **_HEAD,
         "action": {"type": "integer", "description": "Table I index 0..14, -1 = safe stop"},
-        "name": {"type": "string", "description": "speed/turn, or 'safe stop'"},
+        "name": {"type": "string", "description": "speed/turn, or 'safe_stop'"},
         "source": {"type": "string", "description": "policy or watchdog"},
         "amplitude_rad": {"type": "array", "items": {"type": "number"}, "description": "R_1..3"},
         "offset_rad": {"type": "array", "items": {"type": "number"}, "description": "X_1..3"},
@@ -231,8 +232,6 @@ class LiveView:
 
     def on_action(self, msg: FishAction) -> None:
         """A fish's action on /fish/{id}/action: its index, name and CPG parameters."""
-        from replay.foxglove import action_name
-
         self._advertise(msg.fish)
         topic = fish_topic(msg.fish, "action")
         if self._watched(topic):

@@ -119,6 +119,13 @@ def action(index: int) -> Action:
 
 STOP = -1
 """The safe action: CPG amplitude 0 on every joint, so the fish stops swimming (not one of Table I's 15)."""
+STOP_NAME = "safe_stop"
+"""The name of STOP wherever actions are named (replay show, the Foxglove scene, the live view)."""
+
+
+def action_name(index: int) -> str:
+    """'high/sharp_left' for an action index 0..14, STOP_NAME for STOP; anything else is refused."""
+    return STOP_NAME if index == STOP else action(index).name
 
 
 def validate_actions(actions: np.ndarray, allow_stop: bool = False) -> np.ndarray:
