@@ -322,3 +322,25 @@ def test_the_hex_in_the_doc_is_not_stale():
     assert dumps
     for dump in dumps:
         decode_frame(bytes.fromhex(dump))
+
+
+def test_the_telemetry_message_is_in_shoal_schema_and_its_schema_is_what_decoding_enforces(capsys):
+    import json
+
+    import jsonschema
+
+    from shoal.cli import main
+
+    assert main(["schema"]) == 0
+    schema = json.loads(capsys.readouterr().out)["shoal.FishTelemetry"]
+    core = BridgeCore(3, 0.0, session=77)
+    core.command(action(5), 0.0)
+    message = core.on_bytes(reply(1, 1), 0.001)[0]
+    data = json.loads(message.encode())
+    jsonschema.Draft202012Validator(schema).validate(data)
+    for field, wrong in (("joint_rad", [0.0, 0.0]), ("commanded_by", "policy"), ("acked_seq", -1)):
+        bad = {**data, field: wrong}
+        with pytest.raises(jsonschema.ValidationError):
+            jsonschema.Draft202012Validator(schema).validate(bad)
+        with pytest.raises(MessageError):
+            FishTelemetry.decode(json.dumps(bad).encode())

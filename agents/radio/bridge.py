@@ -276,127 +276,158 @@ class _Reconnect:
         return True
 
 
+class BridgeNode:
+    """`BridgeCore` between a Zenoh session and a serial port: one loop waits on both, callbacks only queue."""
+
+    def __init__(self, session, settings: BridgeSettings, link: SerialLink) -> None:
+        keys = Keys(settings.namespace)
+        self.settings, self.link = settings, link
+        self.core = BridgeCore(settings.fish_id, time.monotonic(), settings.port)
+        self.action_key = keys.action(settings.fish_id)
+        self.action_rejects = RejectLog(log)
+        self.inbox: queue.SimpleQueue[bytes] = queue.SimpleQueue()
+        self.wake_r, self.wake_w = os.pipe()
+        os.set_blocking(self.wake_r, False)
+        os.set_blocking(self.wake_w, False)
+        self.counts = dict.fromkeys(
+            ("frames_sent", "actions", "superseded", "telemetry", "link_losses", "reconnect_attempts", "reconnects",
+             "unsent"), 0,
+        )  # fmt: skip
+        self.reconnect: _Reconnect | None = None
+        self.starving = False
+        self.last_rx_s = time.monotonic()
+        self.subscriber = session.declare_subscriber(self.action_key, self.on_action)
+        self.publisher = session.declare_publisher(keys.telemetry(settings.fish_id), express=True)
+        log.info("fish %d bridge: %s -> %s at %d baud -> %s, watchdog %.2f s, session %d", settings.fish_id,
+                 self.action_key, settings.port, settings.baud, keys.telemetry(settings.fish_id), settings.watchdog_s,
+                 self.core.session)  # fmt: skip
+
+    def on_action(self, sample) -> None:
+        """Zenoh callback: queue the action and wake the loop (no zenoh here)."""
+        self.inbox.put(sample.payload.to_bytes())
+        with contextlib.suppress(BlockingIOError):
+            os.write(self.wake_w, b"\0")
+
+    def send(self, frame: bytes) -> None:
+        """Write a frame to the robot, or count it unsent while the port is away."""
+        if self.link.is_open and self.link.write(frame):
+            self.counts["frames_sent"] += 1
+        else:
+            self.counts["unsent"] += 1
+
+    def wait(self) -> list:
+        """Block until an action, a reply, the watchdog or a reconnect attempt is due; the descriptors ready."""
+        now = time.monotonic()
+        due = self.core.last_command_s + self.settings.watchdog_s
+        if self.reconnect is not None:
+            due = min(due, self.reconnect.next_s)
+        fds = [self.wake_r, self.link.fileno()] if self.link.is_open else [self.wake_r]
+        ready, _, _ = select.select(fds, [], [], min(0.1, max(0.0, due - now)))
+        if self.wake_r in ready:
+            with contextlib.suppress(BlockingIOError):
+                os.read(self.wake_r, 4096)
+        return ready
+
+    def forward_actions(self, now: float) -> None:
+        """Send the newest waiting action as a command frame, or the safe stop if the watchdog says so."""
+        frame = None
+        while True:  # only the newest of several waiting actions is sent
+            try:
+                payload = self.inbox.get_nowait()
+            except queue.Empty:
+                break
+            try:
+                newer = self.core.command(FishAction.decode(payload), now)
+            except MessageError as e:
+                self.action_rejects.reject(self.action_key, e.reason, str(e))
+                continue
+            self.counts["superseded"] += frame is not None
+            frame = newer
+        fish, counts = self.settings.fish_id, self.counts
+        if frame is not None:
+            self.send(frame)
+            counts["actions"] += 1
+            if self.starving:
+                log.info("fish %d: actions are back at step %d", fish, self.core.last_step)
+                self.starving = False
+        elif self.core.safe_stop_due(now, self.settings.watchdog_s):
+            if not self.starving and counts["actions"]:
+                log.warning("fish %d: no action for %.2f s; sending the safe stop", fish, self.settings.watchdog_s)
+            self.starving = counts["actions"] > 0
+            self.send(self.core.safe_stop(now))
+
+    def publish_replies(self, ready: list, now: float) -> None:
+        """Read what the robot sent and publish its telemetry; an incomplete reply on a quiet line is truncated."""
+        messages: list[FishTelemetry] = []
+        if self.link.is_open and self.link.fileno() in ready:
+            data = self.link.read()
+            if data:
+                self.last_rx_s = now
+                messages = self.core.on_bytes(data, now)
+        elif self.core.reader.pending and now - self.last_rx_s >= self.settings.frame_gap_s:
+            messages = self.core.flush(now)
+        for message in messages:
+            self.publisher.put(message.encode())
+        self.counts["telemetry"] += len(messages)
+
+    def lost(self, error: LinkLost, now: float) -> None:
+        """The port vanished: close it and start reopening it (or give up at once with --reconnect 0)."""
+        port, reconnect_s = self.settings.port, self.settings.reconnect_s
+        log.warning("serial port %s lost: %s; reopening for up to %g s", port, error, reconnect_s)
+        self.link.close()
+        self.core.flush(now)  # a reply cut off by the loss is truncated
+        self.counts["link_losses"] += 1
+        if reconnect_s == 0:
+            raise ShoalError(f"serial port {port!r} vanished ({error})")
+        self.reconnect = _Reconnect(self.settings, str(error), now)
+
+    def try_reconnect(self, now: float) -> None:
+        """Reopen a vanished port if an attempt is due (ShoalError once `reconnect_s` has passed)."""
+        if self.reconnect is None or now < self.reconnect.next_s:
+            return
+        self.counts["reconnect_attempts"] += 1
+        if self.reconnect.attempt(self.link, now):
+            self.counts["reconnects"] += 1
+            self.reconnect = None
+
+    def run(self, stop: threading.Event) -> None:
+        """The loop, until `stop` is set."""
+        while not stop.is_set():
+            ready = self.wait()
+            now = time.monotonic()
+            try:
+                self.forward_actions(now)
+                self.publish_replies(ready, now)
+            except LinkLost as e:
+                self.lost(e, now)
+            self.try_reconnect(now)
+
+    def close(self) -> dict:
+        """Undeclare, close the port and the wake-up pipe; the counts of the run."""
+        self.subscriber.undeclare()
+        self.publisher.undeclare()
+        self.link.close()
+        os.close(self.wake_r)
+        os.close(self.wake_w)
+        core = self.core
+        return {
+            **self.counts, "safe_stops": core.safe_stops, "write_timeouts": self.link.write_timeouts,
+            "rejected_actions": self.action_rejects.counts(), "rejected_frames": core.rejects.counts(),
+            "discarded_bytes": core.reader.discarded_bytes, "session": core.session,
+        }  # fmt: skip
+
+
 def run_bridge(
     session, settings: BridgeSettings, stop: threading.Event | None = None, link: SerialLink | None = None
 ) -> dict:
     """Bridge fish `settings.fish_id` between `session` and its robot's port until `stop`; returns counts."""
-    stop = stop or threading.Event()
-    keys = Keys(settings.namespace)
-    if link is None:
-        link = SerialLink(settings.port, settings.baud, settings.write_timeout_s)
+    link = link or SerialLink(settings.port, settings.baud, settings.write_timeout_s)
     if not link.is_open:
-        link.open()
-    core = BridgeCore(settings.fish_id, time.monotonic(), settings.port)
-    action_key = keys.action(settings.fish_id)
-    action_rejects = RejectLog(log)
-    inbox: queue.SimpleQueue[bytes] = queue.SimpleQueue()
-    wake_r, wake_w = os.pipe()
-    os.set_blocking(wake_r, False)
-    os.set_blocking(wake_w, False)
-
-    def on_action(sample) -> None:  # queue it and wake the loop: no zenoh here
-        inbox.put(sample.payload.to_bytes())
-        with contextlib.suppress(BlockingIOError):
-            os.write(wake_w, b"\0")
-
-    counts = {"frames_sent": 0, "actions": 0, "superseded": 0, "telemetry": 0, "link_losses": 0,
-              "reconnect_attempts": 0, "reconnects": 0, "unsent": 0}  # fmt: skip
-    subscriber = session.declare_subscriber(action_key, on_action)
-    publisher = session.declare_publisher(keys.telemetry(settings.fish_id), express=True)
-    log.info(
-        "fish %d bridge: %s -> %s at %d baud -> %s, watchdog %.2f s, session %d",
-        settings.fish_id,
-        action_key,
-        settings.port,
-        settings.baud,
-        keys.telemetry(settings.fish_id),
-        settings.watchdog_s,
-        core.session,
-    )
+        link.open()  # ShoalError in one line before anything is declared
+    node = BridgeNode(session, settings, link)
     print(f"bridge {settings.fish_id} ready", flush=True)
-    reconnect: _Reconnect | None = None
-    starving = False
-    last_rx = time.monotonic()
-
-    def send(frame: bytes) -> None:
-        if link.is_open and link.write(frame):
-            counts["frames_sent"] += 1
-        else:
-            counts["unsent"] += 1
-
     try:
-        while not stop.is_set():
-            now = time.monotonic()
-            due = core.last_command_s + settings.watchdog_s
-            if reconnect is not None:
-                due = min(due, reconnect.next_s)
-            fds = [wake_r, link.fileno()] if link.is_open else [wake_r]
-            ready, _, _ = select.select(fds, [], [], min(0.1, max(0.0, due - now)))
-            now = time.monotonic()
-            try:
-                if wake_r in ready:
-                    with contextlib.suppress(BlockingIOError):
-                        os.read(wake_r, 4096)
-                action = None
-                while True:  # only the newest of several waiting actions is sent
-                    try:
-                        payload = inbox.get_nowait()
-                    except queue.Empty:
-                        break
-                    try:
-                        frame = core.command(FishAction.decode(payload), now)
-                    except MessageError as e:
-                        action_rejects.reject(action_key, e.reason, str(e))
-                        continue
-                    counts["superseded"] += action is not None
-                    action = frame
-                if action is not None:
-                    send(action)
-                    counts["actions"] += 1
-                    if starving:
-                        log.info("fish %d: actions are back at step %d", settings.fish_id, core.last_step)
-                        starving = False
-                elif core.safe_stop_due(now, settings.watchdog_s):
-                    if not starving and counts["actions"]:
-                        log.warning("fish %d: no action for %.2f s; sending the safe stop", settings.fish_id,
-                                    settings.watchdog_s)  # fmt: skip
-                    starving = counts["actions"] > 0
-                    send(core.safe_stop(now))
-                if link.is_open and link.fileno() in ready:
-                    data = link.read()
-                    if data:
-                        last_rx = now
-                        messages = core.on_bytes(data, now)
-                    else:
-                        messages = []
-                elif core.reader.pending and now - last_rx >= settings.frame_gap_s:
-                    messages = core.flush(now)
-                else:
-                    messages = []
-                for message in messages:
-                    publisher.put(message.encode())
-                counts["telemetry"] += len(messages)
-            except LinkLost as e:
-                log.warning("serial port %s lost: %s; reopening for up to %g s", settings.port, e, settings.reconnect_s)
-                link.close()
-                core.flush(now)  # a reply cut off by the loss is truncated
-                counts["link_losses"] += 1
-                reconnect = _Reconnect(settings, str(e), now)
-                if settings.reconnect_s == 0:
-                    raise ShoalError(f"serial port {settings.port!r} vanished ({e})") from None
-            if reconnect is not None and not link.is_open and now >= reconnect.next_s:
-                counts["reconnect_attempts"] += 1
-                if reconnect.attempt(link, now):
-                    counts["reconnects"] += 1
-                    reconnect = None
+        node.run(stop or threading.Event())
     finally:
-        subscriber.undeclare()
-        publisher.undeclare()
-        link.close()
-        os.close(wake_r)
-        os.close(wake_w)
-    counts.update(
-        safe_stops=core.safe_stops, write_timeouts=link.write_timeouts, rejected_actions=action_rejects.counts(),
-        rejected_frames=core.rejects.counts(), discarded_bytes=core.reader.discarded_bytes, session=core.session,
-    )  # fmt: skip
+        counts = node.close()
     return counts
