@@ -94,6 +94,17 @@ def test_two_fish_touching_nose_to_tail_are_told_apart():
     assert all(math.dist((b.x_cm, b.y_cm), p) < 2.0 for b, p in zip(found, xy, strict=True))
 
 
+def test_two_fish_crossing_each_other_are_each_found_at_their_own_marker():
+    cam, detector = camera_and_detector()
+    xy = np.array([[150.0, 100.0], [152.0, 104.0]])  # an X: the bodies overlap in the middle, the discs show
+    heading = np.array([0.5, 2.3])
+    assert cam.hidden(0, xy, heading).all()  # no camera sees them whole
+    found = matched(detector.detect(cam.render(0, xy, heading)), xy)
+    assert all(b is not None for b in found)
+    for b, p, h in zip(found, xy, heading, strict=True):
+        assert math.dist((b.x_cm, b.y_cm), p) < 1.0 and angle_error(b.heading_rad, h) < 0.05
+
+
 def test_fish_overlapping_each_other_are_hidden():
     cam, _ = camera_and_detector()
     xy = np.array([[150.0, 100.0], [155.0, 103.0], [60.0, 60.0]])

@@ -27,6 +27,7 @@ import numpy as np
 from simhub.errors import ShoalError
 from simhub.render import Markings
 from tracker.camera.calibration import Calibration
+from tracker.camera.overlap import MarkerFit
 
 BACKGROUND_SCALE = 16
 """The floor's brightness is estimated on an image this many times smaller each way."""
@@ -93,6 +94,7 @@ class Detector:
         k = 2 * int(math.ceil(m.body_width_cm * scale / BACKGROUND_SCALE)) + 3
         self._kernel = np.ones((k, k), np.uint8)
         self._edge = np.ones((3, 3), np.uint8)
+        self._markers = MarkerFit(cal.pixel_to_pool, m.body_length_cm, m.body_width_cm, m.marker_offset_cm)
         self.rejected: dict[str, int] = {}
         """Blobs seen and not taken for a robot, by reason."""
 
@@ -191,8 +193,24 @@ class Detector:
         heading = axis_rad if along >= 0 else axis_rad + math.pi
         return math.atan2(math.sin(heading), math.cos(heading))
 
+    def _fit_at_markers(self, blob: np.ndarray, origin: tuple[int, int], discs: list[np.ndarray]) -> list[Blob]:
+        """One body at each marker of a merged blob, or none where no body fits (counted)."""
+        m, offset = self.config.markings, self.config.centre_offset_cm
+        out = []
+        for disc in discs:
+            marker = self.calibration.to_pool(disc)
+            fit = self._markers.fit(blob, origin, marker)
+            if fit is None:
+                self._reject("overlap")
+                continue
+            heading, inside = fit
+            x, y = self._markers.centre(marker, heading) + offset * np.array([math.cos(heading), math.sin(heading)])
+            out.append(Blob(float(x), float(y), heading, 0.9 * inside, m.body_length_cm, m.body_width_cm))
+        return out
+
     def _split(self, mask: np.ndarray, contour: np.ndarray) -> list[Blob]:
-        """Robots touching in one blob: a nearest-core partition of it, each part measured alone."""
+        """Robots touching in one blob: a body fitted at each of its markers (tracker.camera.overlap) when it
+        shows two or more; else a nearest-core partition of it, each part measured alone."""
         import cv2
 
         x, y, w, h = cv2.boundingRect(contour)
@@ -201,6 +219,14 @@ class Detector:
         x1, y1 = min(x + w + pad, mask.shape[1]), min(y + h + pad, mask.shape[0])
         filled = np.zeros((y1 - y0, x1 - x0), np.uint8)
         cv2.drawContours(filled, [contour], -1, 255, cv2.FILLED, offset=(-x0, -y0))
+        light = cv2.bitwise_and(cv2.erode(filled, self._edge), cv2.bitwise_not(mask[y0:y1, x0:x1]))
+        n, _, stats, centroids = cv2.connectedComponentsWithStats(light)
+        low = self.config.min_marker_fraction * self.marker_area_px
+        discs = [
+            centroids[k] + (x0, y0) for k in range(1, n) if low <= stats[k, cv2.CC_STAT_AREA] <= 3 * self.marker_area_px
+        ]
+        if len(discs) >= 2:
+            return self._fit_at_markers(filled, (x0, y0), discs)
         dist = cv2.distanceTransform(filled, cv2.DIST_L2, 3)
         cores = (dist > 0.6 * self.half_width_px).astype(np.uint8)
         n, labels, stats, _ = cv2.connectedComponentsWithStats(cores)
