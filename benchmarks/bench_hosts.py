@@ -278,6 +278,8 @@ class RunSettings:
     seed: int = 0
     watchdog_s: float = 0.5
     """The agents' watchdog: without an observation this long, an agent sends the safe stop."""
+    bridges: bool = True
+    """Beside each agent, its radio bridge (`shoal bridge`) to an emulated robot (`shoal firmware` on a pty)."""
 
 
 SETTINGS = [
@@ -319,9 +321,15 @@ def run(bed: Testbed, setting: Setting, run_settings: RunSettings, out: Path) ->
     procs: list[NsProcess] = []
     agents: list[NsProcess] = []
     relay: NsProcess | None = None
+    bridges: list[NsProcess] = []
     story: dict = {}
     impaired = setting.delay_s > 0 or setting.loss > 0
     try:
+        # the emulated robots need no network: started first, ready by the time their bridges start
+        robots = [(i, hub_ns if setting.loopback else bed.robots[i], out / f"robot-{i}.pty") for i in range(rs.robots)]
+        firmware = [NsProcess(bed, ns, f"firmware {i}", ["firmware", "--id", str(i), "--link", str(pty)])
+                    for i, ns, pty in (robots if rs.bridges else [])]  # fmt: skip
+        procs += firmware
         router = NsProcess(bed, hub_ns, "router", ["router", "--listen", endpoint, *creds.get("router", [])])
         procs.append(router)
         router.wait_ready()
@@ -348,6 +356,15 @@ def run(bed: Testbed, setting: Setting, run_settings: RunSettings, out: Path) ->
                 relay = NsProcess(bed, bed.wire, "relay", argv, shoal=False)
                 procs.append(relay)
                 relay.wait_ready()
+        for f in firmware:
+            f.wait_ready()
+        for i, ns, pty in robots if rs.bridges else []:
+            argv = ["bridge", "--id", str(i), "--serial", str(pty), "--connect", agent_endpoint,
+                    *creds.get(f"bridge-{i}", [])]  # fmt: skip
+            bridges.append(NsProcess(bed, ns, f"bridge {i}", argv))
+        procs += bridges
+        for bridge in bridges:
+            bridge.wait_ready()
         hub = NsProcess(bed, hub_ns, "hub", [
             "hub", "--mode", "realtime", "--connect", endpoint, "--min-fish", str(rs.robots),
             "--duration", str(rs.seconds), "--seed", str(rs.seed), "--radius", str(rs.radius_cm),
@@ -379,10 +396,7 @@ def run(bed: Testbed, setting: Setting, run_settings: RunSettings, out: Path) ->
         if bed.netem:
             bed.unimpair()
     summary = json.loads(summary_path.read_text())
-    counts = []
-    for a in agents:
-        line = next((x for x in reversed(a.lines) if " stopped: " in x), None)
-        counts.append(json.loads(line.split(" stopped: ", 1)[1]) if line else {})
+    counts = [_stopped_counts(a) for a in agents]
     result = {
         "setting": asdict(setting),
         "steps": summary["steps"],
@@ -391,6 +405,7 @@ def run(bed: Testbed, setting: Setting, run_settings: RunSettings, out: Path) ->
         "errors": _replay_json("errors", "--per-fish", str(recording)),
         "errors_full": _replay_json("errors", "--window", "full", str(recording))["swarm"],
         "agents_safe_actions": [c.get("safe_actions", 0) for c in counts],
+        "bridges_safe_stops": [_stopped_counts(b).get("safe_stops", 0) for b in bridges],
         "recording": str(recording),
         **story,
     }
@@ -399,6 +414,12 @@ def run(bed: Testbed, setting: Setting, run_settings: RunSettings, out: Path) ->
     if setting.partition_robot is not None:
         result["partition"] = partition_story(recording, setting.partition_robot, story["down_at"], story["up_at"])
     return result
+
+
+def _stopped_counts(p: NsProcess) -> dict:
+    """The counts an agent or bridge printed as it stopped ("... stopped: {json}"), or {}."""
+    line = next((x for x in reversed(p.lines) if " stopped: " in x), None)
+    return json.loads(line.split(" stopped: ", 1)[1]) if line else {}
 
 
 def partition_story(recording: Path, robot: int, down_at: float, up_at: float) -> dict:
@@ -429,11 +450,20 @@ def partition_story(recording: Path, robot: int, down_at: float, up_at: float) -
         keys = ("err_t_rms", "err_f_rms", "worst_d_cm", "first_off_step")
         return {str(r["id"]): {k: r[k] for k in keys} for r in per_fish}
 
-    watchdog = [
-        (e.log_time_ns / 1e9, e.json() or {})
+    watchdog = [  # the agent's own safe stops sent while it was cut off, and when the recorder got them
+        (e.log_time_ns / 1e9, m)
         for e in rec.entries
-        if e.topic.endswith(f"/fish/{robot}/action") and (e.json() or {}).get("source") == "watchdog"
+        if e.topic.endswith(f"/fish/{robot}/action")
+        and (m := e.json() or {}).get("source") == "watchdog"
+        and down_at <= m.get("stamp", 0) < up_at
     ]
+    telemetry = [
+        (e.log_time_ns / 1e9, e.json() or {}) for e in rec.entries if e.topic.endswith(f"/fish/{robot}/telemetry")
+    ]
+    cut = [(t, m) for t, m in telemetry if down_at <= m.get("stamp", 0) < up_at]
+    robot_stop = next((m for _, m in cut if m.get("action") == -1), None)
+    robot_back = next((m for _, m in telemetry if m.get("stamp", 0) >= up_at and m.get("commanded_by") == "agent"
+                       and m.get("action", -1) >= 0), None)  # fmt: skip
     return {
         "robot": robot,
         "steps_down": up - down,
@@ -447,8 +477,14 @@ def partition_story(recording: Path, robot: int, down_at: float, up_at: float) -
         "steps_after": len(states) - up,
         "late_steps_robot_after": sum(late[up:]),
         "members_always": all(robot in s["fish"] for s in states),
-        "watchdog_actions_recorded": len(watchdog),
-        "watchdog_actions_recorded_after_up": sum(1 for t, _ in watchdog if t >= up_at),
+        "agent_stops_during": len(watchdog),
+        "agent_stops_during_recorded_after_up": sum(1 for t, _ in watchdog if t >= up_at),
+        "telemetry_during": len(cut),
+        "telemetry_during_stopped": sum(1 for _, m in cut if m.get("action") == -1),
+        "telemetry_during_recorded_after_up": sum(1 for t, _ in cut if t >= up_at),
+        "robot_stopped_after_s": robot_stop["stamp"] - down_at if robot_stop else None,
+        "robot_stopped_by": robot_stop.get("commanded_by") if robot_stop else None,
+        "robot_swims_after_s": robot_back["stamp"] - up_at if robot_back else None,
         "errors_before": rows(before),
         "errors_during": rows(during),
         "errors_after": rows(after),
@@ -472,9 +508,7 @@ def row(result: dict) -> dict:
         out["relay"] = result["relay"]
     if "partition" in result:
         p = result["partition"]
-        out["partition"] = {k: p[k] for k in ("steps_down", "stopped_after_s", "late_steps_robot_during",
-                                              "late_steps_others_during", "back_after_s",
-                                              "watchdog_actions_recorded_after_up")}  # fmt: skip
+        out["partition"] = {k: v for k, v in p.items() if not k.startswith("errors")}
         out["partition"]["others_err_t_rms_during"] = {
             fish: round(r["err_t_rms"], 2) for fish, r in p["errors_during"].items() if fish != str(p["robot"])
         }

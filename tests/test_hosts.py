@@ -1,4 +1,4 @@
-"""Robots on their own hosts: router and hub in one network namespace, each agent in its own, a real partition.
+"""Robots on their own hosts: router and hub in one network namespace, each agent and bridge in its own; a partition.
 
 The namespaces, veth links, bridge and 198.18.0.0/24 addresses are made here (benchmarks/bench_hosts.Testbed)
 and removed at the end of each test, passed or failed; without root the tests are skipped.
@@ -54,17 +54,20 @@ def test_the_testbed_routes_nothing_beyond_its_segment_and_is_gone_after_a_failu
 
 
 def test_a_partitioned_robot_is_stopped_the_others_swim_on_and_it_rejoins(testbed, tmp_path):
-    setting = hosts.Setting("partition", partition_robot=2, partition_at_s=8.0, partition_s=3.0, secure=True)
-    result = hosts.run(testbed, setting, hosts.RunSettings(robots=ROBOTS, seconds=18.0), tmp_path)
+    setting = hosts.Setting("partition", partition_robot=2, partition_at_s=7.0, partition_s=3.0, secure=True)
+    result = hosts.run(testbed, setting, hosts.RunSettings(robots=ROBOTS, seconds=16.0), tmp_path)
     p = result["partition"]
     stale = HubSettings().stale_steps
     # the hub stopped fish 2 (its actions went stale) for nearly the whole partition, and nobody else
     assert p["late_steps_robot_during"] >= p["steps_down"] - 2 * stale > 0
     assert p["late_steps_others_during"] <= 0.1 * p["steps_down"] * (ROBOTS - 1)
-    # its agent's own watchdog fired too; the fish stayed a member (the link was cut, the session lived)
-    assert result["agents_safe_actions"][2] >= 1 and p["members_always"]
+    # its robot was stopped by its bridge's watchdog, its agent's watchdog fired too (both reported once the link
+    # was back); the fish stayed a member (the link was cut, the session lived)
+    assert p["robot_stopped_by"] == "bridge" and p["telemetry_during_stopped"] >= 1
+    assert p["agent_stops_during"] >= 1 and p["members_always"]
     # it swam again after the link came back, and the others never left the circle (|d_i| <= 15 cm)
     assert p["back_step"] is not None and p["late_steps_robot_after"] <= 0.1 * p["steps_after"]
+    assert p["robot_swims_after_s"] is not None  # the robot's telemetry shows the agent's actions again
     for phase in ("errors_during", "errors_after"):
         assert all(p[phase][str(i)]["first_off_step"] is None for i in (0, 1)), p[phase]
     # the recording says so: `shoal replay info` counts the late (step, fish 2) pairs
@@ -76,7 +79,7 @@ def test_a_partitioned_robot_is_stopped_the_others_swim_on_and_it_rejoins(testbe
 
 def test_delay_and_loss_between_the_namespaces_leave_the_formation_swimming(testbed, tmp_path):
     setting = hosts.Setting("relay", delay_s=0.04, loss=0.05)
-    result = hosts.run(testbed, setting, hosts.RunSettings(robots=ROBOTS, seconds=8.0), tmp_path)
+    result = hosts.run(testbed, setting, hosts.RunSettings(robots=ROBOTS, seconds=8.0, bridges=False), tmp_path)
     assert result["impairment"] is not None
     if "relay" in result["impairment"]:
         counts = result["relay"]
