@@ -374,6 +374,7 @@ def cmd_keys(args: argparse.Namespace) -> int:
     print(f"  shoal router --config {files['router']}")
     print(f"  shoal hub --connect {listen} --config {files['hub']} ...")
     print(f"  shoal agent --id I --connect {listen} --config {args.output}/fish-I.json5 ...")
+    print(f"  shoal bridge --id I --serial PORT --connect {listen} --config {args.output}/bridge-I.json5")
     print(f"  recorder, tracker, shoal formation: --connect {listen} --config {files['operator']}")
     if args.tls:
         print(f"  keep {Path(args.output) / 'ca.key'} away from the robots: it signs new certificates")
