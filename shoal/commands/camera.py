@@ -45,6 +45,8 @@ def add_parsers(sub) -> None:
     cam.add_argument("--summary", help="write the stop summary (JSON) to this file")
     cam.add_argument("--dark-ratio", type=float, default=default_of(DetectorConfig, "dark_ratio"),
                      help="body pixels are darker than this fraction of the floor (default %(default)g)")  # fmt: skip
+    cam.add_argument("--centre-offset", type=float, default=default_of(DetectorConfig, "centre_offset_cm"),
+                     help="the robot's reference point lies this far ahead of the dark body's centre, cm")  # fmt: skip
     for name, what in (("body_length_cm", "dark body length"), ("body_width_cm", "dark body width"),
                        ("marker_diameter_cm", "white head disc diameter"),
                        ("marker_offset_cm", "disc centre ahead of the body centre")):  # fmt: skip
@@ -55,13 +57,14 @@ def add_parsers(sub) -> None:
 
     csub = cam.add_subparsers(dest="camera_command", metavar="calibrate")
     cal = csub.add_parser("calibrate", help="fit the pixel-to-pool homography from the pool's corners")
-    cal.add_argument("image", help="an image of the pool from this camera at its resolution")
+    cal.add_argument("image", nargs="?", help="an image of the pool from this camera (or a video: its first frame)")
     cal.add_argument("--corners", nargs="+", required=True, metavar="U,V",
                      help="the pool corners in pixels, in the order (0,0) (W,0) (W,H) (0,H) of the pool frame; "
                      "or 'synthetic': the synthetic camera's (`shoal hub --output video`) at this size")  # fmt: skip
     cal.add_argument("--point", type=_mark, action="append", metavar="X,Y=U,V",
                      help="a known mark on the floor: pool cm = pixels (repeatable; measures the error)")  # fmt: skip
     cal.add_argument("--pool", type=float, nargs=2, metavar=("W", "H"), help="pool size in cm (default the model's)")
+    cal.add_argument("--resolution", help="with --corners synthetic and no IMAGE: the image size WIDTHxHEIGHT")
     cal.add_argument("-o", "--output", required=True, help="calibration file to write (JSON)")
     cal.add_argument("--check", help="also write the image with the fitted pool outline and a 50 cm grid drawn on it")
     cal.set_defaults(func=cmd_calibrate)
@@ -73,15 +76,18 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     import numpy as np
 
     from simhub.config import ModelConfig
-    from simhub.render import VideoSettings, pool_corners_px
+    from simhub.render import VideoSettings, pool_corners_px, resolution_arg
     from tracker.camera.calibration import fit_calibration
 
-    if not Path(args.image).is_file():
-        raise ShoalError(f"image {args.image!r} does not exist")
-    image = cv2.imread(args.image, cv2.IMREAD_COLOR)
+    image = _first_image(args.image) if args.image else None
     if image is None:
-        raise ShoalError(f"image {args.image!r} is not an image OpenCV can read")
-    h, w = image.shape[:2]
+        if args.corners != ["synthetic"] or not args.resolution:
+            raise ShoalError("give IMAGE (a frame of the camera), or --corners synthetic --resolution WIDTHxHEIGHT")
+        w, h = resolution_arg(args.resolution)
+        if args.check:
+            raise ShoalError("--check draws on IMAGE: give one")
+    else:
+        h, w = image.shape[:2]
     model = ModelConfig()
     pool = tuple(args.pool) if args.pool else (model.pool_width_cm, model.pool_height_cm)
     if args.corners == ["synthetic"]:
@@ -113,6 +119,28 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _first_image(path: str):
+    """An image file, or the first frame of a video file; a one-line ShoalError if it is neither."""
+    import cv2
+
+    from tracker.camera.node import open_video
+
+    if not Path(path).is_file():
+        raise ShoalError(f"image {path!r} does not exist")
+    image = cv2.imread(path, cv2.IMREAD_COLOR)
+    if image is not None:
+        return image
+    try:
+        capture = open_video(path)
+    except ShoalError:
+        raise ShoalError(f"{path!r} is neither an image nor a video OpenCV can read") from None
+    ok, image = capture.read()
+    capture.release()
+    if not ok:
+        raise ShoalError(f"video {path!r} gave no frame to calibrate on")
+    return image
+
+
 def cmd_camera(args: argparse.Namespace) -> int:
     """Detect robots in every frame and publish (or write) the detections."""
     from simhub.render import Markings
@@ -126,7 +154,8 @@ def cmd_camera(args: argparse.Namespace) -> int:
         raise ShoalError("--calibration FILE is required (make one with `shoal camera calibrate IMAGE --corners ...`)")
     log_setup()
     markings = Markings(args.body_length, args.body_width, args.marker_diameter, args.marker_offset)
-    node = CameraNode(Detector(load_calibration(args.calibration), DetectorConfig(markings, args.dark_ratio)))
+    config = DetectorConfig(markings, args.dark_ratio, centre_offset_cm=args.centre_offset)
+    node = CameraNode(Detector(load_calibration(args.calibration), config))
     source = args.video if args.video is not None else args.device
     if args.output:
         if args.images:
