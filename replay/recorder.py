@@ -50,9 +50,20 @@ SHUTDOWN_S = 2.0
 FINISH_RESERVE_S = 0.6
 """Of SHUTDOWN_S, kept for finishing the file and undeclaring (the quiet wait ends earlier if it must)."""
 IMAGE_SCHEMA = CompressedImage.get_schema()
+MALLOC_ARENAS = 2
+"""glibc malloc arenas the recorder keeps (M_ARENA_MAX): payloads allocated on Zenoh's threads and freed on the
+writing thread otherwise spread over one arena per thread, and a 10-fish soak's RSS grew by half as much again."""
+_M_ARENA_MAX = -8
 _TYPE_PREFIX = b'{"type":"'
 _STAMP = re.compile(rb'"stamp":([-+0-9.eE]{1,32})')
 _NEIGHBOURS = re.compile(rb'"fish":(\d+).*"neighbours":\[(\d+),(\d+)\]')
+
+
+def check_flush_s(flush_s: float) -> float:
+    """The chunk interval if it is a positive number of seconds, else a one-line ShoalError."""
+    if not flush_s > 0:
+        raise ShoalError(f"--flush-s must be > 0 s, got {flush_s!r}")
+    return flush_s
 
 
 def message_type(payload: bytes) -> str | None:
@@ -92,7 +103,7 @@ class Recorder:
             raise ShoalError(f"record output {str(self.path)!r} is a folder: give a file name, e.g. run.mcap")
         if self.path.exists():
             raise ShoalError(f"record output {str(self.path)!r} exists: choose another name or delete it first")
-        self.flush_s = flush_s
+        self.flush_s = check_flush_s(flush_s)
         self.image_topic = image_topic
         """The key of the camera's images (protobuf, not JSON); '' for none."""
         self.meta = {k: str(v) for k, v in (meta or {}).items()}
@@ -216,6 +227,18 @@ class Recorder:
         }
 
 
+def limit_malloc_arenas(arenas: int = MALLOC_ARENAS) -> bool:
+    """Cap glibc's malloc arenas for this process (before its threads start); False where there is no glibc."""
+    import ctypes
+    import ctypes.util
+
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        return bool(libc.mallopt(_M_ARENA_MAX, arenas))
+    except (OSError, AttributeError):
+        return False
+
+
 def run_recorder(
     session,
     path: str | Path,
@@ -223,12 +246,13 @@ def run_recorder(
     keys: list[str] | None = None,
     meta: dict[str, str] | None = None,
     stop: threading.Event | None = None,
+    flush_s: float = FLUSH_S,
 ) -> dict:
-    """Record until `stop` is set; returns message counts."""
+    """Record until `stop` is set, closing a chunk every `flush_s` s; returns message counts."""
     stop = stop or threading.Event()
     ns = Keys(namespace)
     run = {"namespace": namespace, "keys": json.dumps(keys or [ns.everything]), **(meta or {})}
-    recorder = Recorder(path, run, image_topic=image_key(namespace))
+    recorder = Recorder(path, run, flush_s, image_topic=image_key(namespace))
     subscribers = [session.declare_subscriber(k, recorder.on_sample) for k in (keys or [ns.everything])]
     subscribers.append(session.liveliness().declare_subscriber(ns.everything, recorder.on_liveliness, history=True))
     log.info("recording %s to %s", ", ".join(keys or [ns.everything]), path)

@@ -1,14 +1,17 @@
 """The recorder's counts add up, and it finishes its file and exits within its deadline after SIGTERM."""
 
 import signal
+import subprocess
 import time
 from pathlib import Path
 
+import pytest
 from mcap.reader import make_reader
-from procs import free_endpoint
+from procs import SHOAL, free_endpoint
 
-from replay.recorder import SHUTDOWN_S, Recorder
+from replay.recorder import SHUTDOWN_S, Recorder, limit_malloc_arenas
 from replay.recording import read_recording
+from simhub.errors import ShoalError
 
 GOLDEN = Path(__file__).parent / "golden" / "lockstep_4fish_default.mcap"
 
@@ -50,3 +53,25 @@ def test_sigterm_finishes_the_file_and_exits_within_the_deadline_even_with_the_r
     assert any(e.schema == "shoal.Formation" for e in rec.entries)
     line = next(line for line in recorder.lines if line.startswith("recorded "))
     assert "received" in line and "shoal.run" in rec.metadata
+
+
+def test_chunks_close_at_the_flush_interval_and_a_bad_one_is_a_one_line_error(tmp_path):
+    """Each drain after flush_s closes a chunk (one chunk index each in the summary); --flush-s must be > 0."""
+    fed = [e for e in read_recording(GOLDEN).entries if e.schema == "shoal.SwarmState"][:40]
+    chunks = {}
+    for flush_s in (1e-9, 1e9):
+        path = tmp_path / f"flush-{flush_s:g}.mcap"
+        recorder = Recorder(path, flush_s=flush_s)
+        for e in fed:
+            recorder.write(e.topic, e.data, e.log_time_ns)
+            recorder.drain()
+        recorder.finish()
+        with open(path, "rb") as f:
+            chunks[flush_s] = len(make_reader(f).get_summary().chunk_indexes)
+    assert chunks[1e-9] >= len(fed) and chunks[1e9] == 1
+    with pytest.raises(ShoalError, match=r"--flush-s must be > 0 s, got -1"):
+        Recorder(tmp_path / "bad.mcap", flush_s=-1)
+    out = subprocess.run([*SHOAL, "record", "-o", str(tmp_path / "x.mcap"), "--flush-s", "0"], capture_output=True,
+                         text=True, timeout=60)  # fmt: skip
+    assert out.returncode == 2 and out.stderr.strip() == "shoal record: error: --flush-s must be > 0 s, got 0.0"
+    assert limit_malloc_arenas()  # glibc here: the cap the recorder sets is accepted

@@ -156,6 +156,9 @@ def add_parsers(sub) -> None:
     record.add_argument("-o", "--output", required=True, help="MCAP file to write")
     record.add_argument("--keys", nargs="+", help="key expressions to record (default: NAMESPACE/**)")
     record.add_argument("--meta", action="append", metavar="KEY=VALUE", help="run metadata, e.g. policy=default")
+    record.add_argument("--flush-s", type=float, help="close a chunk at least this often, s: at most this much is "
+                        "lost if the recorder is killed; each chunk keeps a ~2.6 KB index in memory until the file "
+                        "ends (default: replay.recorder.FLUSH_S, 1 s)")  # fmt: skip
     connect_options(record)
     record.set_defaults(func=cmd_record)
 
@@ -333,16 +336,18 @@ SESSION_CLOSE_S = 0.8
 
 def cmd_record(args: argparse.Namespace) -> int:
     """Record every message of the swarm to MCAP until stopped."""
-    from replay.recorder import run_recorder
+    from replay.recorder import FLUSH_S, check_flush_s, limit_malloc_arenas, run_recorder
     from shoal.process import stop_event
     from simhub.wire.session import client_session
 
+    flush_s = check_flush_s(FLUSH_S if args.flush_s is None else args.flush_s)
     log_setup()
+    limit_malloc_arenas()  # before the session's threads start
     stop = stop_event()
     meta = _meta(args.meta)
     session = client_session(args.connect, "shoal record", args.config)
     try:
-        summary = run_recorder(session, args.output, args.namespace, args.keys, meta, stop)
+        summary = run_recorder(session, args.output, args.namespace, args.keys, meta, stop, flush_s)
     finally:
         closed = threading.Thread(target=session.close, daemon=True)
         closed.start()
