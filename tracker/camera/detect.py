@@ -12,9 +12,10 @@ ahead of the centre marks the head. Per frame (grey levels):
 3. each hull is mapped to pool cm by the calibration and its moments taken there: area,
    centroid (the position), principal axis (the heading up to a half turn), length and width;
 4. a blob of one body's size is a robot; the largest light patch inside its hull (the marker)
-   picks the head's end (none: the heading is left out, and the confidence lowered). A blob of several bodies'
-   size (robots touching) is split: its distance transform's cores (the middle of each body,
-   where it is widest) seed a nearest-core partition, and each part is measured as in 3.
+   picks the head's end (none: the heading is left out, and the confidence lowered). A blob of
+   several bodies' size (robots touching or crossing), or one with two markers in it, holds one
+   robot per marker: a body of known size is fitted at each (tracker.camera.overlap); a robot
+   whose marker is under another is not reported, so the tracker coasts it rather than take a guess.
 """
 
 from __future__ import annotations
@@ -88,7 +89,6 @@ class Detector:
         m = c.markings
         scale = cal.px_per_cm
         self.body_area_px = m.body_area_cm2 * scale**2
-        self.half_width_px = m.body_width_cm / 2 * scale
         self.marker_area_px = math.pi / 4 * m.marker_diameter_cm**2 * scale**2
         # the max filter must be wider than a body on the small image, so that no body survives it
         k = 2 * int(math.ceil(m.body_width_cm * scale / BACKGROUND_SCALE)) + 3
@@ -128,28 +128,60 @@ class Detector:
             area = cv2.contourArea(contour)  # of the dark pixels: a hull of touching bodies is much larger
             if area < 0.3 * self.config.area_range[0] * self.body_area_px:
                 continue  # specks: not even counted
-            if area <= high * self.body_area_px:
-                blob = self._measure(mask, cv2.convexHull(contour))
-                if blob is not None:
-                    blobs.append(blob)
-            elif area <= self.config.max_merged * high * self.body_area_px:
-                blobs.extend(self._split(mask, contour))
-            else:
+            if area > self.config.max_merged * high * self.body_area_px:
                 self._reject("too-large")
+                continue
+            filled, origin = self._region(mask, contour)
+            if area > high * self.body_area_px:  # robots touching or crossing: one body at each marker
+                discs = self._discs(mask, filled, origin)
+                if not discs:
+                    self._reject("merged")
+                blobs.extend(self._fit_at_markers(filled, origin, discs))
+            else:
+                blobs.extend(self._measure(mask, contour, filled, origin))
         return blobs
 
-    def _measure(self, mask: np.ndarray, hull: np.ndarray) -> Blob | None:
-        """One body measured in pool cm from its convex outline (a marker that reaches the body's edge cuts a bay
-        into the dark pixels, not a hole; the hull closes it), or None (counted) if it is not a body's shape."""
+    def _region(self, mask: np.ndarray, outline: np.ndarray) -> tuple[np.ndarray, tuple[int, int]]:
+        """The filled outline in its bounding box (255 inside), and the box's top-left pixel."""
+        import cv2
+
+        x, y, w, h = cv2.boundingRect(outline)
+        x0, y0 = max(x - 2, 0), max(y - 2, 0)
+        x1, y1 = min(x + w + 2, mask.shape[1]), min(y + h + 2, mask.shape[0])
+        filled = np.zeros((y1 - y0, x1 - x0), np.uint8)
+        cv2.drawContours(filled, [outline], -1, 255, cv2.FILLED, offset=(-x0, -y0))
+        return filled, (x0, y0)
+
+    def _discs(self, mask: np.ndarray, region: np.ndarray, origin: tuple[int, int]) -> list[np.ndarray]:
+        """Centroids (pixels) of the light patches of a marker's size inside `region`, largest first."""
+        import cv2
+
+        x0, y0 = origin
+        h, w = region.shape
+        inside = cv2.erode(region, self._edge)  # the outline's own ragged edge is not a marker
+        light = cv2.bitwise_and(inside, cv2.bitwise_not(mask[y0 : y0 + h, x0 : x0 + w]))
+        n, _, stats, centroids = cv2.connectedComponentsWithStats(light)
+        low, high = self.config.min_marker_fraction * self.marker_area_px, 3 * self.marker_area_px
+        found = [(stats[k, cv2.CC_STAT_AREA], k) for k in range(1, n) if low <= stats[k, cv2.CC_STAT_AREA] <= high]
+        return [centroids[k] + (x0, y0) for _, k in sorted(found, reverse=True)]
+
+    def _measure(self, mask: np.ndarray, contour: np.ndarray, filled: np.ndarray, origin) -> list[Blob]:
+        """A blob of one body's area measured in pool cm from its convex hull (a marker that reaches the body's
+        edge cuts a bay into the dark pixels, not a hole; the hull closes it); [] (counted) if it is not a body's
+        shape. Two markers in it: two robots overlapping, fitted at their markers."""
         import cv2
 
         cal, c, m = self.calibration, self.config, self.config.markings
-        outline = cal.to_pool(hull.reshape(-1, 2).astype(np.float64)).astype(np.float32)
-        mo = cv2.moments(outline)
+        hull = cv2.convexHull(contour)
+        hull_region, hull_origin = self._region(mask, hull)
+        discs = self._discs(mask, hull_region, hull_origin)
+        if len(discs) >= 2:
+            return self._fit_at_markers(filled, origin, discs)
+        mo = cv2.moments(cal.to_pool(hull.reshape(-1, 2).astype(np.float64)).astype(np.float32))
         area = abs(mo["m00"])
         if area <= 0:
             self._reject("empty")
-            return None
+            return []
         cx, cy = mo["m10"] / mo["m00"], mo["m01"] / mo["m00"]
         mu20, mu02, mu11 = mo["mu20"] / mo["m00"], mo["mu02"] / mo["m00"], mo["mu11"] / mo["m00"]
         spread = math.sqrt(((mu20 - mu02) / 2) ** 2 + mu11**2)
@@ -158,43 +190,28 @@ class Detector:
         area_ratio = area / m.body_area_cm2
         if not c.area_range[0] <= area_ratio <= c.area_range[1]:
             self._reject("area")
-            return None
+            return []
         if not c.length_range[0] <= length / m.body_length_cm <= c.length_range[1]:
             self._reject("length")
-            return None
+            return []
         axis = 0.5 * math.atan2(2 * mu11, mu20 - mu02)
-        heading = self._head(mask, hull, cx, cy, axis)
+        heading = None
+        if discs:  # the axis points to the marker
+            mx, my = cal.to_pool(discs[0])
+            along = (mx - cx) * math.cos(axis) + (my - cy) * math.sin(axis)
+            direction = axis if along >= 0 else axis + math.pi
+            heading = math.atan2(math.sin(direction), math.cos(direction))
         confidence = math.exp(-abs(math.log(area_ratio))) * math.exp(-abs(math.log(length / m.body_length_cm)))
         if heading is None:
             confidence *= 0.6
         else:
             cx += c.centre_offset_cm * math.cos(heading)
             cy += c.centre_offset_cm * math.sin(heading)
-        return Blob(float(cx), float(cy), heading, float(min(max(confidence, 0.0), 1.0)), length, width)
-
-    def _head(self, mask: np.ndarray, hull: np.ndarray, cx: float, cy: float, axis_rad: float) -> float | None:
-        """The heading: the body's axis pointing to the marker (the largest light patch inside the body's outline,
-        if big enough), or None."""
-        import cv2
-
-        x, y, w, h = cv2.boundingRect(hull)
-        inside = np.zeros((h, w), np.uint8)
-        cv2.fillConvexPoly(inside, hull.reshape(-1, 2) - (x, y), 255)
-        inside = cv2.erode(inside, self._edge)  # the outline's own ragged edge is not a marker
-        light = cv2.bitwise_and(inside, cv2.bitwise_not(mask[y : y + h, x : x + w]))
-        n, _, stats, centroids = cv2.connectedComponentsWithStats(light)
-        if n < 2:
-            return None
-        k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-        if stats[k, cv2.CC_STAT_AREA] < self.config.min_marker_fraction * self.marker_area_px:
-            return None
-        mx, my = self.calibration.to_pool(centroids[k] + (x, y))
-        along = (mx - cx) * math.cos(axis_rad) + (my - cy) * math.sin(axis_rad)
-        heading = axis_rad if along >= 0 else axis_rad + math.pi
-        return math.atan2(math.sin(heading), math.cos(heading))
+        return [Blob(float(cx), float(cy), heading, float(min(max(confidence, 0.0), 1.0)), length, width)]
 
     def _fit_at_markers(self, blob: np.ndarray, origin: tuple[int, int], discs: list[np.ndarray]) -> list[Blob]:
-        """One body at each marker of a merged blob, or none where no body fits (counted)."""
+        """One body at each marker of a blob (tracker.camera.overlap), or none where no body fits (counted);
+        a robot whose marker is hidden under another is not reported (the tracker coasts it)."""
         m, offset = self.config.markings, self.config.centre_offset_cm
         out = []
         for disc in discs:
@@ -207,50 +224,3 @@ class Detector:
             x, y = self._markers.centre(marker, heading) + offset * np.array([math.cos(heading), math.sin(heading)])
             out.append(Blob(float(x), float(y), heading, 0.9 * inside, m.body_length_cm, m.body_width_cm))
         return out
-
-    def _split(self, mask: np.ndarray, contour: np.ndarray) -> list[Blob]:
-        """Robots touching in one blob: a body fitted at each of its markers (tracker.camera.overlap) when it
-        shows two or more; else a nearest-core partition of it, each part measured alone."""
-        import cv2
-
-        x, y, w, h = cv2.boundingRect(contour)
-        pad = 2
-        x0, y0 = max(x - pad, 0), max(y - pad, 0)
-        x1, y1 = min(x + w + pad, mask.shape[1]), min(y + h + pad, mask.shape[0])
-        filled = np.zeros((y1 - y0, x1 - x0), np.uint8)
-        cv2.drawContours(filled, [contour], -1, 255, cv2.FILLED, offset=(-x0, -y0))
-        light = cv2.bitwise_and(cv2.erode(filled, self._edge), cv2.bitwise_not(mask[y0:y1, x0:x1]))
-        n, _, stats, centroids = cv2.connectedComponentsWithStats(light)
-        low = self.config.min_marker_fraction * self.marker_area_px
-        discs = [
-            centroids[k] + (x0, y0) for k in range(1, n) if low <= stats[k, cv2.CC_STAT_AREA] <= 3 * self.marker_area_px
-        ]
-        if len(discs) >= 2:
-            return self._fit_at_markers(filled, (x0, y0), discs)
-        dist = cv2.distanceTransform(filled, cv2.DIST_L2, 3)
-        cores = (dist > 0.6 * self.half_width_px).astype(np.uint8)
-        n, labels, stats, _ = cv2.connectedComponentsWithStats(cores)
-        keep = [k for k in range(1, n) if stats[k, cv2.CC_STAT_AREA] >= 0.05 * self.body_area_px]
-        if len(keep) < 2:
-            self._reject("merged")
-            return []
-        seeds = np.zeros_like(filled)
-        for k in keep:
-            seeds[labels == k] = 255
-        # each pixel takes the label of its nearest core pixel (DIST_LABEL_PIXEL labels each core pixel)
-        _, nearest = cv2.distanceTransformWithLabels(255 - seeds, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_CCOMP)
-        seed_label = {}
-        for k in keep:
-            ys, xs = np.nonzero(labels == k)
-            seed_label[k] = nearest[ys[0], xs[0]]
-        roi = mask[y0:y1, x0:x1]
-        blobs = []
-        for k in keep:
-            part = np.where((nearest == seed_label[k]) & (filled > 0), roi, 0).astype(np.uint8)
-            found, _ = cv2.findContours(part, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE, offset=(x0, y0))
-            if not found:
-                continue
-            blob = self._measure(mask, cv2.convexHull(max(found, key=cv2.contourArea)))
-            if blob is not None:
-                blobs.append(blob)
-        return blobs
