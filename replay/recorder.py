@@ -27,6 +27,8 @@ from pathlib import Path
 
 import zenoh
 from foxglove.messages import CompressedImage
+from mcap.data_stream import RecordBuilder
+from mcap.records import ChunkIndex
 from mcap.writer import CompressionType, Writer
 
 from replay.foxglove import SCHEMAS, SceneEncoder
@@ -57,6 +59,38 @@ _M_ARENA_MAX = -8
 _TYPE_PREFIX = b'{"type":"'
 _STAMP = re.compile(rb'"stamp":([-+0-9.eE]{1,32})')
 _NEIGHBOURS = re.compile(rb'"fish":(\d+).*"neighbours":\[(\d+),(\d+)\]')
+
+
+class PackedChunkIndex:
+    """An MCAP ChunkIndex kept as its record's bytes until the summary is written (about 0.4 KB instead of 2.6 KB
+    at 33 channels: the file's summary needs one per closed chunk, so a long run holds thousands)."""
+
+    __slots__ = ("record",)
+
+    def __init__(self, index) -> None:
+        builder = RecordBuilder()
+        index.write(builder)
+        self.record = builder.end()
+
+    def write(self, stream) -> None:
+        """Write the record into the summary as mcap's ChunkIndex.write would."""
+        stream.write(self.record)
+
+
+def pack_chunk_indexes(writer: Writer) -> int:
+    """Pack the chunk indexes `writer` holds (mcap keeps them in a private list; none is packed if that changes)."""
+    indexes = getattr(writer, "_Writer__chunk_indices", None)
+    if not isinstance(indexes, list):
+        return 0
+    packed = 0
+    for i in range(len(indexes) - 1, -1, -1):  # the newest first: the older ones are packed already
+        if isinstance(indexes[i], PackedChunkIndex):
+            break
+        if not isinstance(indexes[i], ChunkIndex):
+            return packed
+        indexes[i] = PackedChunkIndex(indexes[i])
+        packed += 1
+    return packed
 
 
 def check_flush_s(flush_s: float) -> float:
@@ -204,6 +238,7 @@ class Recorder:
             n += 1
         if time.monotonic() - self._last_flush >= self.flush_s:
             self._writer.flush()
+            pack_chunk_indexes(self._writer)
             self._last_flush = time.monotonic()
         return n
 

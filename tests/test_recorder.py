@@ -1,15 +1,18 @@
 """The recorder's counts add up, and it finishes its file and exits within its deadline after SIGTERM."""
 
+import io
 import signal
 import subprocess
 import time
+import tracemalloc
 from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
+from mcap.writer import CompressionType, Writer
 from procs import SHOAL, free_endpoint
 
-from replay.recorder import SHUTDOWN_S, Recorder, limit_malloc_arenas
+from replay.recorder import SHUTDOWN_S, PackedChunkIndex, Recorder, limit_malloc_arenas, pack_chunk_indexes
 from replay.recording import read_recording
 from simhub.errors import ShoalError
 
@@ -75,3 +78,33 @@ def test_chunks_close_at_the_flush_interval_and_a_bad_one_is_a_one_line_error(tm
                          text=True, timeout=60)  # fmt: skip
     assert out.returncode == 2 and out.stderr.strip() == "shoal record: error: --flush-s must be > 0 s, got 0.0"
     assert limit_malloc_arenas()  # glibc here: the cap the recorder sets is accepted
+
+
+def test_packed_chunk_indexes_write_the_same_file_in_a_fifth_of_the_memory():
+    """The recorder packs each closed chunk's index; the file is byte for byte the one mcap writes unpacked."""
+
+    def write(pack: bool) -> tuple[bytes, int, Writer]:
+        out = io.BytesIO()
+        writer = Writer(out, compression=CompressionType.ZSTD)
+        writer.start("shoal", "test")
+        schema = writer.register_schema("s", "jsonschema", b"{}")
+        channels = [writer.register_channel(f"/t{i}", "json", schema) for i in range(33)]
+        tracemalloc.start()
+        for chunk in range(200):
+            for c in channels:
+                writer.add_message(c, chunk * 100 + c, b'{"step": %d}' % chunk, chunk * 100 + c)
+            writer.flush()
+            if pack:
+                pack_chunk_indexes(writer)
+        held = tracemalloc.get_traced_memory()[0]
+        tracemalloc.stop()
+        writer.finish()
+        return out.getvalue(), held, writer
+
+    plain, plain_bytes, _ = write(False)
+    packed, packed_bytes, writer = write(True)
+    assert packed == plain
+    assert all(isinstance(i, PackedChunkIndex) for i in writer._Writer__chunk_indices)
+    assert packed_bytes < plain_bytes / 2  # the file buffer is in both: the indexes alone shrink ~5x
+    summary = make_reader(io.BytesIO(packed)).get_summary()
+    assert len(summary.chunk_indexes) == 200 and summary.statistics.message_count == 200 * 33

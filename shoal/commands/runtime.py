@@ -157,7 +157,7 @@ def add_parsers(sub) -> None:
     record.add_argument("--keys", nargs="+", help="key expressions to record (default: NAMESPACE/**)")
     record.add_argument("--meta", action="append", metavar="KEY=VALUE", help="run metadata, e.g. policy=default")
     record.add_argument("--flush-s", type=float, help="close a chunk at least this often, s: at most this much is "
-                        "lost if the recorder is killed; each chunk keeps a ~2.6 KB index in memory until the file "
+                        "lost if the recorder is killed; each chunk keeps a ~0.5 KB index in memory until the file "
                         "ends (default: replay.recorder.FLUSH_S, 1 s)")  # fmt: skip
     connect_options(record)
     record.set_defaults(func=cmd_record)
