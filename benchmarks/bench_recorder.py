@@ -1,0 +1,598 @@
+"""The recorder (issue 15): its messages per second against a bare Zenoh subscriber's, and its cost to a lockstep run.
+
+    python benchmarks/bench_recorder.py                            # 5 throughput rounds, 5 lockstep pairs
+    python benchmarks/bench_recorder.py --rounds 7 --pairs 0 --profile /tmp/recorder-profile
+
+Throughput: one router (bench_floor's: eclipse-zenoh in router mode as `shoal router` configures
+it) and `--publishers` publisher processes that import zenoh and the standard library only. They
+put the runtime's message pattern as fast as they can: per step the observation of each of 10
+fish on `shoal/fish/{i}/obs`, its action on `shoal/fish/{i}/action` (both express) and the swarm
+state on `shoal/swarm/state`, all reliable with congestion control BLOCK, as simhub/hub.py and
+agents/controller.py declare them. The bytes are shoal's own messages of `CYCLE_STEPS`
+consecutive steps of a 10-fish lockstep run (bench_floor.runtime_payloads), cycled. The receiver
+is, alternating round by round (and which goes first alternating too): (a) a bare Zenoh
+subscriber process on `shoal/**` whose callback appends the receive time (time.time_ns) to a
+list, or (b) `shoal record -o FILE --connect ...`, whose callback takes the same time as the
+message's log_time. Publishers start once the receiver is subscribed (its ready line, then each
+publisher waits until every one of its publishers has a matching subscriber).
+
+- received/s: (messages - 1) / (last - first receive time), the same formula for both.
+- written/s (recorder): the same messages over first receive to the moment the recorder was
+  done writing them: the first 50 ms window after the publishers finished in which the recorder
+  used under 10% of a core (its main loop drains its queue at full speed until it is empty).
+  A recorder that receives fast but writes slowly shows it here (and its queue grows meanwhile).
+- dropped: published - received (bare) or published - recorded (in the file, read back with
+  replay.recording.read_recording once the recorder has exited on SIGTERM; the file must be whole).
+- CPU us per message of the receiver, router and publishers, from /proc/PID/task/*/schedstat.
+
+Cost: `shoal launch --fish 10 --policy classical --steps 1000 --json` with and without
+`--record FILE`, `--pairs` pairs, the order within a pair alternating; each run's median step_ms
+from the launch summary, the ratio with / without per pair, and the median of those ratios.
+
+Final figures should be taken on a quiet machine: the benchmark first waits (polling every 30 s,
+at most 40 min) while another benchmark (bench_soak.py, bench_camera.py, shoal train) runs, and
+says in its JSON whether it waited, for how long, and whether it gave up.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import queue
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+from bench_floor import (
+    NAMESPACE,
+    FloorProc,
+    _config,
+    _die_with_parent,
+    _ready,
+    _stop_event,
+    cpu_ns,
+    free_endpoint,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+FISH = 10
+CYCLE_STEPS = 10
+"""Distinct steps of payloads the publishers cycle through (each step's values, step and stamp differ)."""
+MATCH_TIMEOUT_S = 30.0
+IDLE_WINDOW_S = 0.05
+IDLE_CPU_FRACTION = 0.10
+"""A process using under this fraction of a core over IDLE_WINDOW_S is idle."""
+QUIET_S = 0.5
+"""After the publishers finish, the receiver and the router must be idle this long before anything is counted."""
+RATIO_TARGET = 0.8
+"""Issue 15: the recorder receives at least this fraction of what a bare subscriber receives per second."""
+COST_TARGET = 1.10
+"""Issue 15: a 10-fish lockstep run's median step with recording at most this many times without."""
+OTHER_BENCHMARKS = ("bench_soak.py", "bench_camera.py", "shoal train")
+"""Command lines (pgrep -f) of the other long measurements on this machine: final figures wait for them to end."""
+
+
+# --- the children: zenoh and the standard library only ------------------------------------
+def serve_publisher(endpoint: str, cycle_path: str, share: int, shares: int, steps: int) -> None:
+    """Put `steps` steps of the runtime's pattern for fish i with i % shares == share (and the state if share is 0)."""
+    import zenoh
+
+    _stop_event()
+    cycle = json.loads(Path(cycle_path).read_text())
+    fish = [i for i in range(len(cycle[0]["obs"])) if i % shares == share]
+    block, reliable = zenoh.CongestionControl.BLOCK, zenoh.Reliability.RELIABLE
+    with zenoh.open(_config("client", endpoint)) as session:
+
+        def declare(key: str, express: bool):
+            return session.declare_publisher(key, express=express, congestion_control=block, reliability=reliable)
+
+        obs = [declare(f"{NAMESPACE}/fish/{i}/obs", True) for i in fish]
+        act = [declare(f"{NAMESPACE}/fish/{i}/action", True) for i in fish]
+        state = [declare(f"{NAMESPACE}/swarm/state", False)] if share == 0 else []
+        steps_bytes = [
+            ([m["obs"][i].encode() for i in fish], [m["action"][i].encode() for i in fish], m["state"].encode())
+            for m in cycle
+        ]
+        _ready(f"publisher {share}")
+        due = time.monotonic() + MATCH_TIMEOUT_S
+        while not all(p.matching_status.matching for p in (*obs, *act, *state)):
+            if time.monotonic() > due:
+                raise SystemExit(f"publisher {share}: no matching subscriber within {MATCH_TIMEOUT_S:g} s")
+            time.sleep(0.01)
+        print("matched", flush=True)
+        sys.stdin.readline()  # go
+        start_ns = time.time_ns()
+        for step in range(steps):
+            obs_bytes, act_bytes, state_bytes = steps_bytes[step % len(steps_bytes)]
+            for pub, payload in zip(obs, obs_bytes, strict=True):
+                pub.put(payload)
+            for pub, payload in zip(act, act_bytes, strict=True):
+                pub.put(payload)
+            for pub in state:
+                pub.put(state_bytes)
+        end_ns = time.time_ns()
+        published = steps * (len(obs) + len(act) + len(state))
+        print(json.dumps({"published": published, "start_ns": start_ns, "end_ns": end_ns}), flush=True)
+        sys.stdin.readline()  # done: the receiver has counted; closing earlier could drop what is still queued
+        for pub in (*obs, *act, *state):
+            pub.undeclare()
+
+
+def serve_subscriber(endpoint: str) -> None:
+    """The bare subscriber: every sample under the namespace has its receive time appended; `count` prints them."""
+    import zenoh
+
+    _stop_event()
+    received_ns: list[int] = []  # list.append is atomic: the callback does nothing else
+    with zenoh.open(_config("client", endpoint)) as session:
+        sub = session.declare_subscriber(f"{NAMESPACE}/**", lambda _sample: received_ns.append(time.time_ns()))
+        _ready("subscriber")
+        for line in sys.stdin:
+            if line.strip() != "count":
+                break
+            n = len(received_ns)
+            first, last = (received_ns[0], received_ns[n - 1]) if n else (None, None)
+            print(json.dumps({"received": n, "first_ns": first, "last_ns": last}), flush=True)
+        sub.undeclare()
+
+
+# --- the parent -----------------------------------------------------------------------------
+class Proc(FloorProc):
+    """A child of this benchmark (`python ARGV...`), read and told as bench_floor's children are."""
+
+    def __init__(self, role: str, argv: list[str]) -> None:
+        self.role = role
+        self.popen = subprocess.Popen(
+            [sys.executable, *argv],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            bufsize=1,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
+        self.lines: queue.SimpleQueue = queue.SimpleQueue()
+        self.tail: list[str] = []
+        self.shoal_modules: list[str] | None = None
+        threading.Thread(target=self._read, daemon=True).start()
+
+
+def own(role: str, *args: str) -> Proc:
+    """One of this file's child roles."""
+    return Proc(role, [str(Path(__file__).resolve()), "--role", role, *args])
+
+
+def payload_cycle(n: int = FISH, steps: int = CYCLE_STEPS) -> list[dict]:
+    """The runtime's messages of n fish at `steps` consecutive lockstep steps (bench_floor.runtime_payloads)."""
+    from bench_floor import runtime_payloads
+
+    return [runtime_payloads(n, 150 + k) for k in range(steps)]
+
+
+def published_keys(n: int = FISH) -> set[str]:
+    """The keys the publishers put on."""
+    return {f"{NAMESPACE}/swarm/state"} | {f"{NAMESPACE}/fish/{i}/{k}" for i in range(n) for k in ("obs", "action")}
+
+
+def wait_until_written(receiver: int, router: int, timeout_s: float = 300.0) -> int:
+    """Wait for the receiver and router to be idle QUIET_S; returns when the receiver first went idle (time.time_ns).
+
+    Called once the publishers have finished: the receiver is busy until its queue is empty.
+    """
+    last = {pid: cpu_ns(pid) for pid in (receiver, router)}
+    first_idle_ns = None
+    busy_at = time.monotonic()
+    due = time.monotonic() + timeout_s
+    while time.monotonic() - busy_at < QUIET_S:
+        if time.monotonic() > due:
+            raise RuntimeError(f"the receiver was still busy {timeout_s:g} s after the publishers finished")
+        window_start_ns = time.time_ns()
+        time.sleep(IDLE_WINDOW_S)
+        now = {pid: cpu_ns(pid) for pid in (receiver, router)}
+        busy = {pid: now[pid] - last[pid] > IDLE_CPU_FRACTION * IDLE_WINDOW_S * 1e9 for pid in now}
+        last = now
+        if first_idle_ns is None and not busy[receiver]:
+            first_idle_ns = window_start_ns
+        if any(busy.values()):
+            busy_at = time.monotonic()
+    assert first_idle_ns is not None
+    return first_idle_ns
+
+
+def rate_per_s(messages: int, first_ns: int, last_ns: int) -> float:
+    """Messages per second over a span of receive times: (messages - 1) intervals."""
+    return (messages - 1) / max((last_ns - first_ns) / 1e9, 1e-9)
+
+
+def count_recording(path: Path, keys: set[str]) -> dict:
+    """Messages on `keys` in a finished recording and the span of their receive times (log_time, ns)."""
+    from replay.recording import read_recording
+
+    entries = [e for e in read_recording(path).entries if e.topic in keys]
+    times = [e.log_time_ns for e in entries]
+    return {"received": len(entries), "first_ns": min(times, default=None), "last_ns": max(times, default=None)}
+
+
+def throughput_run(
+    receiver: str, steps: int, cycle_path: Path, publishers: int, folder: Path, profile: Path | None = None
+) -> dict:
+    """One round with `receiver` 'bare' or 'recorder': published, received, rates, dropped and CPU per message."""
+    endpoint = free_endpoint()
+    procs: list[FloorProc] = []
+    record = folder / f"throughput-{time.time_ns()}.mcap"
+    spy = None
+    try:
+        router = FloorProc("router", "--endpoint", endpoint, "--payloads", str(cycle_path))
+        procs.append(router)
+        router.wait_ready()
+        if receiver == "bare":
+            rx = own("subscriber", "--endpoint", endpoint)
+            procs.append(rx)
+            rx.wait_ready()
+        else:
+            rx = Proc("recorder", ["-m", "shoal", "record", "-o", str(record), "--connect", endpoint])
+            procs.append(rx)
+            rx.expect("recorder ready", 60)
+            if profile is not None:
+                spy = subprocess.Popen(
+                    ["py-spy", "record", "-p", str(rx.popen.pid), "--rate", "200", "--threads", "--native",
+                     "--format", "raw", "-o", str(profile)],
+                    stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                )  # fmt: skip
+                time.sleep(1.0)  # py-spy attaches
+        pubs = []
+        for k in range(publishers):
+            pubs.append(own("publisher", "--endpoint", endpoint, "--payloads", str(cycle_path),
+                            "--share", str(k), "--shares", str(publishers), "--steps", str(steps)))  # fmt: skip
+            procs.append(pubs[-1])
+        for p in pubs:
+            p.wait_ready()
+            p.expect("matched", MATCH_TIMEOUT_S + 10)
+        pids = {p.popen.pid for p in procs}
+        before = {pid: cpu_ns(pid) for pid in pids}
+        for p in pubs:
+            p.tell("go")
+        sent = [json.loads(p.expect("{", 60 + steps * 0.05)) for p in pubs]
+        idle_ns = wait_until_written(rx.popen.pid, router.popen.pid)
+        after = {pid: cpu_ns(pid) for pid in pids}
+        if receiver == "bare":
+            rx.tell("count")
+            got = json.loads(rx.expect("{", 30))
+        else:
+            rx.stop()
+            if rx.popen.returncode != 0:
+                raise RuntimeError(f"shoal record exited with code {rx.popen.returncode}: {rx.tail[-5:]}")
+            got = count_recording(record, published_keys())
+        for p in pubs:
+            p.tell("done")
+    finally:
+        for p in reversed(procs):
+            p.stop()
+        if spy is not None:
+            _, err = spy.communicate(timeout=60)
+            if spy.returncode != 0:
+                print(f"py-spy exited {spy.returncode}: {err.strip()[-500:]}", file=sys.stderr)
+        record.unlink(missing_ok=True)
+    published = sum(s["published"] for s in sent)
+    used_us = {pid: (after[pid] - before[pid]) / 1e3 for pid in before}
+    n = max(got["received"], 1)
+    out = {
+        "receiver": receiver,
+        "published": published,
+        "received": got["received"],
+        "dropped": published - got["received"],
+        "received_per_s": rate_per_s(got["received"], got["first_ns"], got["last_ns"]),
+        "published_per_s": rate_per_s(published, min(s["start_ns"] for s in sent), max(s["end_ns"] for s in sent)),
+        "cpu_us_per_message": {
+            "receiver": used_us[rx.popen.pid] / n,
+            "router": used_us[router.popen.pid] / n,
+            "publishers": sum(used_us[p.popen.pid] for p in pubs) / n,
+        },
+        "shoal_modules_in_bare_children": sorted(
+            {m for p in procs if p is not rx or receiver == "bare" for m in p.shoal_modules or []}
+        ),
+    }
+    if receiver == "recorder":
+        out["written_per_s"] = rate_per_s(got["received"], got["first_ns"], max(got["last_ns"], idle_ns))
+        out["queue_drained_s_after_last"] = max(0.0, (idle_ns - got["last_ns"]) / 1e9)
+    return out
+
+
+def throughput(rounds: int, steps: int, publishers: int, folder: Path, bar) -> dict:
+    """`rounds` rounds of a bare run and a recorder run (which goes first alternating); medians and the ratio."""
+    import numpy as np
+
+    cycle_path = folder / "cycle.json"
+    cycle_path.write_text(json.dumps(payload_cycle()))
+    runs: dict[str, list[dict]] = {"bare": [], "recorder": []}
+    for r in range(rounds):
+        for receiver in ("bare", "recorder") if r % 2 == 0 else ("recorder", "bare"):
+            runs[receiver].append(throughput_run(receiver, steps, cycle_path, publishers, folder))
+            bar.update()
+    med = lambda xs: float(np.median(xs))  # noqa: E731
+    rows = {}
+    for receiver, rs in runs.items():
+        rows[receiver] = {
+            "received_per_s": med([x["received_per_s"] for x in rs]),
+            "received_per_s_range": [min(x["received_per_s"] for x in rs), max(x["received_per_s"] for x in rs)],
+            "published_per_s": med([x["published_per_s"] for x in rs]),
+            "published": sum(x["published"] for x in rs),
+            "received": sum(x["received"] for x in rs),
+            "dropped": sum(x["dropped"] for x in rs),
+            "cpu_us_per_message": {
+                k: med([x["cpu_us_per_message"][k] for x in rs]) for k in rs[0]["cpu_us_per_message"]
+            },
+        }
+    rec = runs["recorder"]
+    rows["recorder"]["written_per_s"] = med([x["written_per_s"] for x in rec])
+    rows["recorder"]["queue_drained_s_after_last"] = max(x["queue_drained_s_after_last"] for x in rec)
+    per_round = [
+        rr["received_per_s"] / b["received_per_s"] for b, rr in zip(runs["bare"], runs["recorder"], strict=True)
+    ]
+    ratio = rows["recorder"]["received_per_s"] / rows["bare"]["received_per_s"]
+    return {
+        "fish": FISH,
+        "steps_per_run": steps,
+        "messages_per_step": 2 * FISH + 1,
+        "publishers": publishers,
+        "rounds": rounds,
+        "bare": rows["bare"],
+        "recorder": rows["recorder"],
+        "ratio": ratio,
+        "ratio_written": rows["recorder"]["written_per_s"] / rows["bare"]["received_per_s"],
+        "ratio_by_round": per_round,
+        "ratio_met": ratio >= RATIO_TARGET,
+        "ratio_written_met": rows["recorder"]["written_per_s"] / rows["bare"]["received_per_s"] >= RATIO_TARGET,
+        "dropped_met": rows["recorder"]["dropped"] == 0,
+        "shoal_modules_in_bare_children": sorted(
+            {m for rs in runs.values() for x in rs for m in x["shoal_modules_in_bare_children"]}
+        ),  # fmt: skip
+        "runs": runs,
+    }
+
+
+def launch_run(record: Path | None, fish: int, steps: int, policy: str) -> dict:
+    """One `shoal launch ... --json` (with `--record` if given): its median and p99 step, and what the file holds."""
+    cmd = [sys.executable, "-m", "shoal", "launch", "--fish", str(fish), "--policy", policy, "--steps", str(steps),
+           "--json", *(["--record", str(record)] if record else [])]  # fmt: skip
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=record.parent if record else None)
+    if out.returncode != 0:
+        raise RuntimeError(f"shoal launch exited {out.returncode}: {out.stderr[-2000:]}")
+    summary = json.loads(out.stdout)
+    row = {
+        "recorded": record is not None,
+        "steps": summary["steps"],
+        "step_median_ms": summary["step_ms"]["median"],
+        "step_p99_ms": summary["step_ms"]["p99"],
+        "missing_actions": summary["missing_actions"],
+        "cpu_s": summary["cpu_s"],
+    }
+    if record is not None:
+        from replay.recording import read_recording
+
+        rec = read_recording(record)
+        states = sum(e.schema == "shoal.SwarmState" for e in rec.entries)
+        row["messages_recorded"] = len(rec.entries)
+        row["states_recorded"] = states
+        row["states_lost"] = summary["steps"] + 1 - states  # the start state, then one a step (as bench_soak counts)
+        record.unlink()
+    return row
+
+
+def cost(pairs: int, fish: int, steps: int, policy: str, folder: Path, bar) -> dict:
+    """`pairs` pairs of launches without and with recording, the order within a pair alternating."""
+    import numpy as np
+
+    rows = []
+    for p in range(pairs):
+        got = {}
+        for recorded in (False, True) if p % 2 == 0 else (True, False):
+            got[recorded] = launch_run(folder / f"cost-{p}.mcap" if recorded else None, fish, steps, policy)
+            bar.update()
+        rows.append({
+            "order": "without, with" if p % 2 == 0 else "with, without",
+            "without_ms": got[False]["step_median_ms"],
+            "with_ms": got[True]["step_median_ms"],
+            "ratio": got[True]["step_median_ms"] / got[False]["step_median_ms"],
+            "without": got[False],
+            "with": got[True],
+        })  # fmt: skip
+    ratios = [r["ratio"] for r in rows]
+    return {
+        "command": f"shoal launch --fish {fish} --policy {policy} --steps {steps} --json [--record FILE]",
+        "pairs": pairs,
+        "without_median_ms": float(np.median([r["without_ms"] for r in rows])),
+        "with_median_ms": float(np.median([r["with_ms"] for r in rows])),
+        "ratio": float(np.median(ratios)),
+        "ratio_range": [min(ratios), max(ratios)],
+        "ratio_met": float(np.median(ratios)) <= COST_TARGET,
+        "states_lost": sum(r["with"]["states_lost"] for r in rows),
+        "by_pair": rows,
+    }
+
+
+def others_running() -> list[str]:
+    """The command lines of the other benchmarks running now (pgrep -f), this process excluded."""
+    found = []
+    for pattern in OTHER_BENCHMARKS:
+        out = subprocess.run(["pgrep", "-af", pattern], capture_output=True, text=True)
+        found += [line for line in out.stdout.splitlines() if int(line.split()[0]) != os.getpid()]
+    return found
+
+
+def wait_for_quiet(limit_s: float, poll_s: float = 30.0) -> dict:
+    """Wait while another benchmark runs, at most limit_s; what was found and how long it took."""
+    started = time.monotonic()
+    first = others_running()
+    busy = first
+    while busy and time.monotonic() - started < limit_s:
+        print(f"waiting for {len(busy)} other benchmark process(es): {busy[0][:100]}", file=sys.stderr, flush=True)
+        time.sleep(poll_s)
+        busy = others_running()
+    return {"found_at_start": first, "waited_s": round(time.monotonic() - started, 1), "gave_up": bool(busy)}
+
+
+PROFILE_FOCUS = ("replay/", "mcap/", "simhub/", "zstandard/", "json/", "foxglove/")
+"""Frames of these paths get an inclusive share of their own (the recorder's work, not the interpreter's wrappers)."""
+
+
+def summarise_profile(path: Path, top: int = 15) -> dict:
+    """Shares of py-spy's raw (collapsed) stacks, `thread;frame;... count` a line: by thread, self, inclusive."""
+    self_n: dict[str, int] = {}
+    incl_n: dict[str, int] = {}
+    threads: dict[str, int] = {}
+    total = 0
+    for line in path.read_text().splitlines():
+        stack, _, count = line.rpartition(" ")
+        if not stack or not count.isdigit():
+            continue
+        frames, n = stack.split(";"), int(count)
+        total += n
+        threads[frames[0]] = threads.get(frames[0], 0) + n
+        self_n[frames[-1]] = self_n.get(frames[-1], 0) + n
+        for f in set(frames[1:]):
+            incl_n[f] = incl_n.get(f, 0) + n
+
+    def share(d: dict[str, int]) -> list[list]:
+        return [[k, round(v / max(total, 1), 4)] for k, v in sorted(d.items(), key=lambda kv: -kv[1])[:top]]
+
+    focus = {k: v for k, v in incl_n.items() if any(f"({p}" in k or f" {p}" in k for p in PROFILE_FOCUS)}
+    return {
+        "samples": total,
+        "threads": share(threads),
+        "self": share(self_n),
+        "inclusive": share(incl_n),
+        "inclusive_recorder_code": share(focus),
+    }
+
+
+def format_tables(results: dict) -> str:
+    """The throughput and cost figures as markdown tables, with the targets."""
+    lines = []
+    t = results.get("throughput")
+    if t:
+        lines += [
+            f"Throughput: {t['fish']} fish, {t['steps_per_run']} steps x {t['messages_per_step']} messages a run, "
+            f"{t['publishers']} publisher(s), {t['rounds']} rounds",
+            "| receiver | received msg/s, median (range) | written msg/s | publishers' put msg/s | dropped "
+            "| CPU us/msg: receiver / router / publishers |",
+            "|---|---:|---:|---:|---:|---:|",
+        ]
+        for name in ("bare", "recorder"):
+            r = t[name]
+            lo, hi = r["received_per_s_range"]
+            c = r["cpu_us_per_message"]
+            written = f"{r['written_per_s']:,.0f}" if "written_per_s" in r else "-"
+            lines.append(
+                f"| {name} | {r['received_per_s']:,.0f} ({lo:,.0f}-{hi:,.0f}) | {written} | "
+                f"{r['published_per_s']:,.0f} | {r['dropped']} of {r['published']} | "
+                f"{c['receiver']:.1f} / {c['router']:.1f} / {c['publishers']:.1f} |"
+            )
+        verdict = {True: "met", False: "NOT met"}
+        by_round = ", ".join(f"{x:.2f}" for x in t["ratio_by_round"])
+        lines += [
+            f"recorder / bare, received/s: {t['ratio']:.2f} (>= {RATIO_TARGET}: {verdict[t['ratio_met']]}; "
+            f"by round {by_round}); written/s: {t['ratio_written']:.2f} ({verdict[t['ratio_written_met']]})",
+            f"recorder dropped: {t['recorder']['dropped']} (0: {verdict[t['dropped_met']]})",
+            "",
+        ]
+    c = results.get("cost")
+    if c:
+        lines += [
+            f"Cost: {c['command']}, {c['pairs']} pairs",
+            "| pair | order | without: median step ms | with | with / without | states lost |",
+            "|---:|---|---:|---:|---:|---:|",
+        ]
+        for i, p in enumerate(c["by_pair"]):
+            lines.append(
+                f"| {i} | {p['order']} | {p['without_ms']:.2f} | {p['with_ms']:.2f} | {p['ratio']:.3f} | "
+                f"{p['with']['states_lost']} |"
+            )
+        lo, hi = c["ratio_range"]
+        lines.append(
+            f"median with / without: {c['ratio']:.3f} ({lo:.3f}-{hi:.3f}; <= {COST_TARGET}: "
+            f"{'met' if c['ratio_met'] else 'NOT met'})"
+        )
+    return "\n".join(lines)
+
+
+def machine() -> str:
+    """The CPU model and core count (/proc/cpuinfo, nproc)."""
+    model = next(
+        (line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+         if line.startswith("model name")), "unknown CPU"
+    )  # fmt: skip
+    cores = subprocess.run(["nproc"], capture_output=True, text=True).stdout.strip()
+    return f"{model}, {cores} cores (nproc)"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--rounds", type=int, default=5, help="throughput rounds, each a bare and a recorder run")
+    parser.add_argument("--steps", type=int, default=5000, help="throughput: steps of 21 messages per run")
+    parser.add_argument("--publishers", type=int, default=1, help="publisher processes sharing the fish")
+    parser.add_argument("--pairs", type=int, default=5, help="cost: launch pairs without and with --record")
+    parser.add_argument("--launch-steps", type=int, default=1000, help="cost: steps per launch")
+    parser.add_argument("--policy", default="classical", help="cost: the launches' policy")
+    parser.add_argument("--profile", type=Path, help="folder: one more recorder run under py-spy, its stacks there")
+    parser.add_argument("--wait-limit", type=float, default=2400.0, help="s to wait for other benchmarks to end")
+    parser.add_argument("--out", default=str(ROOT / "docs" / "runtime" / "bench_recorder.json"))
+    parser.add_argument("--role", choices=["publisher", "subscriber"], help=argparse.SUPPRESS)
+    parser.add_argument("--endpoint", help=argparse.SUPPRESS)
+    parser.add_argument("--payloads", help=argparse.SUPPRESS)
+    parser.add_argument("--share", type=int, default=0, help=argparse.SUPPRESS)
+    parser.add_argument("--shares", type=int, default=1, help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.role:
+        _die_with_parent()
+        if args.role == "publisher":
+            serve_publisher(args.endpoint, args.payloads, args.share, args.shares, args.steps)
+        else:
+            serve_subscriber(args.endpoint)
+        return
+
+    from datetime import datetime
+
+    from tqdm import tqdm
+
+    sys.path.insert(0, str(ROOT))
+    results: dict = {
+        "date": datetime.now().isoformat(timespec="minutes"),
+        "machine": machine(),
+        "command": " ".join(["python", "benchmarks/bench_recorder.py", *sys.argv[1:]]),
+        "load_average_at_start": os.getloadavg(),
+        "waited_for_other_benchmarks": wait_for_quiet(args.wait_limit),
+    }
+    with tempfile.TemporaryDirectory(prefix="shoal-bench-recorder-") as tmp:
+        folder = Path(tmp)
+        with tqdm(total=2 * args.rounds + 2 * args.pairs, desc="recorder") as bar:
+            if args.rounds:
+                results["throughput"] = throughput(args.rounds, args.steps, args.publishers, folder, bar)
+            if args.pairs:
+                results["cost"] = cost(args.pairs, FISH, args.launch_steps, args.policy, folder, bar)
+        results["other_benchmarks_at_end"] = others_running()
+        if args.profile:
+            args.profile.mkdir(parents=True, exist_ok=True)
+            stacks = args.profile / "recorder.txt"
+            cycle_path = folder / "cycle.json"
+            if not cycle_path.exists():
+                cycle_path.write_text(json.dumps(payload_cycle()))
+            run = throughput_run("recorder", args.steps, cycle_path, args.publishers, folder, profile=stacks)
+            results["profile"] = {"run": run, "stacks": str(stacks), **summarise_profile(stacks)}
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(results, indent=2) + "\n")
+    print(format_tables(results))
+    if "profile" in results:
+        for what in ("threads", "inclusive_recorder_code", "self"):
+            print(f"py-spy, recorder ({results['profile']['samples']} samples): {what}")
+            for frame, share in results["profile"][what]:
+                print(f"  {share:6.1%}  {frame}")
+    print(f"written to {args.out}")
+
+
+if __name__ == "__main__":
+    main()
