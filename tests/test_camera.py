@@ -78,7 +78,8 @@ def test_a_fish_under_the_occluder_is_hidden_and_not_detected():
     assert cam.hidden(step, xy, heading).tolist() == [True, False]
     blobs = detector.detect(cam.render(step, xy, heading))
     assert [b is not None for b in matched(blobs, xy)] == [False, True]
-    assert cam.occluder(step + cam.settings.occlusion_frames * 0) == occ
+    last = step + cam.settings.occlusion_frames - 1
+    assert cam.occluder(last) == occ and (step == 0 or cam.occluder(step - 1) is None)  # it stays its 15 frames
 
 
 def test_two_fish_touching_nose_to_tail_are_told_apart():
