@@ -214,3 +214,37 @@ def test_a_training_run_is_a_pure_function_of_its_seed_and_settings(tmp_path):
     assert rewards[0] == rewards[1] and len(rewards[0]) == 32
     with np.load(tmp_path / "a" / "policy.npz") as a, np.load(tmp_path / "b" / "policy.npz") as b:
         assert all(np.array_equal(a[k], b[k]) for k in a.files if k != "meta")
+
+
+def test_a_pool_of_other_than_the_stream_count_gets_the_mean_of_the_streams_as_a_policy_file_does(trained):
+    """Training on 5 fish with 3 streams: each fish through every stream, averaged; the exported file agrees."""
+    from agents.learn.common import EnsembleMLP
+
+    torch.manual_seed(0)
+    net = EnsembleMLP(3, N_FEATURES, 16, 15)
+    x = torch.randn(4, 5, N_FEATURES)
+    each = torch.stack([net(x[:, i : i + 1].expand(4, 3, N_FEATURES)) for i in range(5)], dim=1)  # (4, 5, 3, 15)
+    torch.testing.assert_close(net(x), each.mean(dim=2))
+    algo = trained["c2vdn"][0]
+    policy = load_policy(algo.policy_path)
+    mean = load_policy_file(save_policy(algo.out_dir / "as-mean.npz", policy.weights, "c2vdn", stream_rule="mean"))
+    obs = Pool(5, seed=4).reset()[0]
+    state = torch.load(algo.out_dir / "checkpoint.pt", weights_only=True)["algo_state"]
+    c2vdn = ALGORITHMS["c2vdn"](3, N_FEATURES, ALGORITHMS["c2vdn"].config_class(), seed=0)
+    c2vdn.load_state_dict(state)
+    with torch.no_grad():
+        q = c2vdn.greedy_scores(torch.from_numpy(features(obs)[None]))[0].numpy()
+    np.testing.assert_array_equal(q.argmax(axis=-1), mean.act(obs))
+
+
+def test_mixed_fish_rounds_alternate_between_the_two_counts_and_fill_a_buffer_each(tmp_path):
+    from agents.learn.train import Trainer
+
+    settings = TrainSettings(algo="c2vdn", episodes=64, seed=5, mixed_fish=5, **TINY)
+    trainer = Trainer(settings, tmp_path, progress=False, config_overrides=QUICK)
+    trainer.run()
+    sizes = {n: b.size for n, b in trainer.buffers.items()}
+    assert set(sizes) == {3, 5} and sizes[3] > 0 and sizes[5] > 0  # two rounds of each
+    assert trainer.buffers[5].sample(8).features.shape[1:] == (5, N_FEATURES)
+    with pytest.raises(ShoalError, match=r"mixed_fish: number of fish must be an integer >= 2, got 1"):
+        TrainSettings(mixed_fish=1)

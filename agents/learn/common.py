@@ -83,6 +83,17 @@ class EnsembleMLP(nn.Module):
         )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, S, in) -> (B, S, out), stream s on agent s; (B, N, in) with N != S: every agent through every
+        stream, the streams' outputs averaged (the 'mean' stream rule, as a policy file applies it to N fish)."""
+        n_streams = self.layers[0].weight.shape[0]
+        if x.shape[1] != n_streams:
+            b, n, f = x.shape
+            h = x.reshape(1, b * n, f).expand(n_streams, b * n, f)
+            for k, layer in enumerate(self.layers):
+                h = layer(h)
+                if k < len(self.layers) - 1:
+                    h = torch.relu(h)
+            return h.mean(dim=0).reshape(b, n, -1)
         h = x.transpose(0, 1)
         for k, layer in enumerate(self.layers):
             h = layer(h)

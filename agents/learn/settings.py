@@ -22,6 +22,9 @@ class TrainSettings:
     """Algorithm name (agents.learn.ALGORITHM_NAMES)."""
     n_fish: int = 3
     """Agents trained together (the paper: 3)."""
+    mixed_fish: int = 0
+    """0: every episode has n_fish fish. Else rounds alternate between n_fish and this many fish; a pool of another
+    count than the streams runs every fish through every stream, averaged (the 'mean' stream rule)."""
     episodes: int = 24_000
     """Training episodes of 300 steps, 64 at a time (the paper: 1500; exploration decays over the first sixth)."""
     time_budget_s: float = 900.0
@@ -81,6 +84,11 @@ class TrainSettings:
         require_choice("algo", self.algo, ALGORITHM_NAMES)
         require_choice("stream_rule", self.stream_rule, STREAM_RULE_NAMES)
         validate_n_fish(self.n_fish)
+        if self.mixed_fish:
+            try:
+                validate_n_fish(self.mixed_fish)
+            except ShoalError as e:
+                raise ShoalError(f"mixed_fish: {e} (0: every episode has n_fish fish)") from None
         for name in ("episodes", "n_envs", "checkpoint_every", "action_repeat", "episode_steps", "select_episodes",
                      "select_steps"):  # fmt: skip
             value = getattr(self, name)

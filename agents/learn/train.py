@@ -64,8 +64,8 @@ def _epsilon(config, env_steps: int, total_env_steps: int) -> float:
 
 
 RESUME_KEYS = (
-    "algo", "n_fish", "seed", "n_envs", "slot_sampling", "dynamics", "reward_from", "obs_smoothing", "action_repeat",
-    "tracking_weight", "stream_rule", "episode_steps",
+    "algo", "n_fish", "mixed_fish", "seed", "n_envs", "slot_sampling", "dynamics", "reward_from", "obs_smoothing",
+    "action_repeat", "tracking_weight", "stream_rule", "episode_steps",
 )  # fmt: skip
 
 
@@ -84,8 +84,9 @@ def _load_checkpoint(
         raise ShoalError(f"checkpoint {path} has version {state.get('version')!r}; expected {CHECKPOINT_VERSION}")
     saved = state["settings"]
     for key in check:
-        if saved[key] != getattr(settings, key):
-            raise ShoalError(f"checkpoint {path} is for {key}={saved[key]!r}, not {getattr(settings, key)!r}")
+        was = saved.get(key, getattr(TrainSettings, key))  # a setting newer than the file: it ran with the default
+        if was != getattr(settings, key):
+            raise ShoalError(f"checkpoint {path} is for {key}={was!r}, not {getattr(settings, key)!r}")
     return state
 
 
@@ -223,9 +224,13 @@ class Trainer:
         (self.out / "settings.json").write_text(
             json.dumps({"settings": asdict(settings), "config": asdict(config), "classical": self.reference}, indent=2)
         )
-        self.buffer = ReplayBuffer(
-            config.buffer_size, settings.n_fish, N_FEATURES, seed=settings.seed + self.episodes_done
-        )
+        self.fish_counts = (settings.n_fish, settings.mixed_fish) if settings.mixed_fish else (settings.n_fish,)
+        """The fish of each round, in turn."""
+        self.buffers = {
+            n: ReplayBuffer(config.buffer_size, n, N_FEATURES, seed=settings.seed + self.episodes_done + k)
+            for k, n in enumerate(self.fish_counts)
+        }
+        self.buffer = self.buffers[settings.n_fish]
         self.task = settings.task()
         self.total_env_steps = settings.episodes * self.task.episode_steps
         self.env_steps = self.episodes_done * self.task.episode_steps
@@ -284,7 +289,9 @@ class Trainer:
         s, cfg = self.settings, self.config
         n_envs = min(s.n_envs, s.episodes - self.episodes_done)
         round_index = self.episodes_done // s.n_envs
-        pool = Pool(s.n_fish, n_envs=n_envs, seed=s.seed * 1_000_003, model=self.model, task=self.task)
+        n_fish = self.fish_counts[round_index % len(self.fish_counts)]
+        buffer = self.buffers[n_fish]
+        pool = Pool(n_fish, n_envs=n_envs, seed=s.seed * 1_000_003, model=self.model, task=self.task)
         obs_filter = ObservationFilter(s.obs_smoothing) if s.obs_smoothing < 1.0 else np.asarray
         feats = features(obs_filter(pool.reset(episode=round_index)))
         episode_reward = np.zeros(n_envs)
@@ -303,12 +310,12 @@ class Trainer:
             next_feats = features(obs_filter(result.obs))
             transition = self.window.push(feats, actions, decision_reward, next_feats)
             if transition is not None:
-                self.buffer.add(*transition)
+                buffer.add(*transition)
             feats = next_feats
             self.env_steps += n_envs * s.action_repeat
             self.vector_steps += 1
-            if self.buffer.size >= cfg.warmup and self.vector_steps % cfg.updates_every == 0:
-                for k, v in self.algo.update(self.buffer.sample(cfg.batch_size)).items():
+            if buffer.size >= cfg.warmup and self.vector_steps % cfg.updates_every == 0:
+                for k, v in self.algo.update(buffer.sample(cfg.batch_size)).items():
                     if not np.isfinite(v):
                         raise ShoalError(
                             f"training diverged: {k} became {v} at update {self.updates + 1} (episode "
