@@ -45,14 +45,15 @@ from simhub.actions import STOP  # noqa: E402
 from simhub.observation import OBS_LAYOUT_VERSION  # noqa: E402
 from simhub.render import SyntheticCamera, VideoSettings, pool_corners_px  # noqa: E402
 from simhub.swarm import SwarmSettings, SwarmSim  # noqa: E402
-from simhub.wire.messages import FishObservation  # noqa: E402
+from simhub.wire.messages import CameraFrame, FishObservation  # noqa: E402
 from tracker.camera.calibration import fit_calibration  # noqa: E402
 from tracker.camera.detect import Detector  # noqa: E402
 from tracker.camera.node import CameraNode, decode_image  # noqa: E402
 from tracker.node import TrackerNode  # noqa: E402
 
 SOURCES = ("direct", "true", "detections", "camera")
-"""Observations: the hub's (with e_O), perfect ones, the simulated detections' through the tracker, the frames'."""
+"""Observations: the hub's (with e_O), perfect ones, the simulated detections' through the tracker, the frames'.
+'camera_eo' (a diagnostic, 3 fish only): the frames' detections with the paper's e_O added to each."""
 MATCH_CM = 10.0
 """A detection within this distance of a true fish is that fish's (Hungarian matching)."""
 
@@ -65,7 +66,7 @@ class Loop:
     """One run of the simulated pool with the agents' controllers; observations from `source`."""
 
     def __init__(self, source: str, n: int, seed: int, radius_cm: float, slots: str, policy: str) -> None:
-        self.source = source
+        self.source, self.seed = source, seed
         self.sim = SwarmSim(SwarmSettings(seed=seed, radius_cm=radius_cm, slots=slots, keep_poses=False))
         self.sim.set_members(list(range(n)))
         self.controllers = {f: FishController(f, load_policy(policy)) for f in range(n)}
@@ -73,7 +74,7 @@ class Loop:
             self.tracker = TrackerNode()
             self.tracker.formation = self.sim.formation_spec
             self.tracker.start(self.sim.start_poses(0.0))
-        if source == "camera":
+        if source.startswith("camera"):
             s = VideoSettings()
             self.camera = SyntheticCamera(s, seed)
             self.detector = CameraNode(Detector(fit_calibration(pool_corners_px(s), (300.0, 200.0), s.resolution)))
@@ -92,6 +93,8 @@ class Loop:
         else:
             put = self.camera.frame(sim.step, sim.true_poses(), stamp)
             frame = self.detector.on_image(sim.step, decode_image(put["payload"]), stamp)
+            if self.source == "camera_eo":
+                frame = with_e_o(frame, self.seed, sim.step)
         return self.tracker.on_frame(frame)[1]
 
     def run(self, steps: int) -> dict:
@@ -99,6 +102,31 @@ class Loop:
             actions = {o.fish: self.controllers[o.fish].on_observation(o).action for o in self.observations(k / 25)}
             self.sim.advance({f: actions.get(f, STOP) for f in self.sim.members})
         return next(r for r in self.sim.rows() if r["window"] == "steady")
+
+
+def with_e_o(frame: CameraFrame, seed: int, step: int) -> CameraFrame:
+    """The frame with the paper's e_O (magnitude N(4, 0.5) cm, uniform direction) added to each detection."""
+    rng = np.random.default_rng([seed, step, 77])
+    out = []
+    for d in frame.detections:
+        r, a = rng.normal(4.0, 0.5), rng.uniform(0, 2 * np.pi)
+        out.append({**d, "x_cm": d["x_cm"] + r * np.cos(a), "y_cm": d["y_cm"] + r * np.sin(a)})
+    return CameraFrame(frame.frame, frame.stamp, out)
+
+
+def physical_seeds(count: int, n: int, radius_cm: float, slots: str) -> tuple[list[int], list[int]]:
+    """The first `count` seeds whose start has no two bodies overlapping (a real pool cannot start otherwise),
+    and the seeds skipped on the way."""
+    camera, kept, skipped = SyntheticCamera(VideoSettings(occlusion_rate=0.0)), [], []
+    seed = 0
+    while len(kept) < count:
+        sim = SwarmSim(SwarmSettings(seed=seed, radius_cm=radius_cm, slots=slots, keep_poses=False))
+        sim.set_members(list(range(n)))
+        poses = sim.true_poses()
+        xy, heading = np.array([p[0] for p in poses.values()]), np.array([p[1] for p in poses.values()])
+        (skipped if camera.hidden(0, xy, heading, margin_cm=0.0).any() else kept).append(seed)
+        seed += 1
+    return kept, skipped
 
 
 def detection(frames: int, n: int = 10, seed: int = 0) -> dict:
@@ -164,15 +192,16 @@ def detection(frames: int, n: int = 10, seed: int = 0) -> dict:
     }  # fmt: skip
 
 
-def full_loop(seeds: list[int], steps: int, n: int, radius_cm: float, slots: str, policy: str) -> dict:
+def full_loop(seeds: list[int], steps: int, n: int, radius_cm: float, slots: str, policy: str, extra=()) -> dict:
     """Steady err_t / err_f (cm^2, mean over seeds) per observation source, and the ratios to direct."""
-    out: dict = {"fish": n, "radius_cm": radius_cm, "slots": slots, "steps": steps, "seeds": seeds}
-    for source in SOURCES:
+    out: dict = {"fish": n, "radius_cm": radius_cm, "slots": slots, "steps": steps, "seeds": seeds, "policy": policy}
+    sources = (*SOURCES, *extra)
+    for source in sources:
         rows = [Loop(source, n, seed, radius_cm, slots, policy).run(steps)
                 for seed in tqdm(seeds, desc=f"{n} fish, {source}", leave=False)]  # fmt: skip
         out[source] = {k: float(np.mean([r[k] for r in rows])) for k in ("err_t", "err_f", "err_t_rms", "err_f_rms")}
         out[source]["per_seed"] = [{"err_t": r["err_t"], "err_f": r["err_f"]} for r in rows]
-    for source in SOURCES[1:]:
+    for source in sources[1:]:
         out[f"{source}_ratio_err_t"] = out[source]["err_t"] / out["direct"]["err_t"]
         out[f"{source}_ratio_err_f"] = out[source]["err_f"] / out["direct"]["err_f"]
     return out
@@ -199,11 +228,17 @@ def main() -> None:
     results["detection"] = detection(300 if args.quick else 1500)
     tqdm.write(json.dumps(results["detection"]))
     seeds, steps = ([0, 1], 300) if args.quick else ([0, 1, 2, 3, 4], 1500)
-    results["loop_3_fish"] = full_loop(seeds, steps, 3, 70.0, "equilateral", args.policy)
+    results["loop_3_fish"] = full_loop(seeds, steps, 3, 70.0, "equilateral", args.policy, ("camera_eo",))
     tqdm.write(json.dumps(results["loop_3_fish"]))
     results["loop_3_fish_classical"] = full_loop(seeds, steps, 3, 70.0, "equilateral", "classical")
     tqdm.write(json.dumps(results["loop_3_fish_classical"]))
     results["loop_10_fish"] = full_loop(seeds[:3], steps, 10, 80.0, "equal", args.policy)
+    tqdm.write(json.dumps(results["loop_10_fish"]))
+    kept, skipped = physical_seeds(3, 10, 80.0, "equal")
+    results["loop_10_fish_apart"] = {
+        **full_loop(kept, steps, 10, 80.0, "equal", args.policy),
+        "seeds_with_overlapping_starts_skipped": len(skipped),
+    }
     results["machine"]["load_average_end"] = os.getloadavg()
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(results, indent=2) + "\n")
