@@ -232,3 +232,45 @@ def test_frames_of_another_size_than_the_calibration_are_refused():
     _, detector = camera_and_detector(resolution=(640, 360))
     with pytest.raises(ShoalError, match="640x360"):
         detector.detect(np.zeros((720, 1280), np.uint8))
+
+
+def test_the_camera_node_drops_and_counts_bad_images_on_the_wire_and_detects_the_good_one():
+    import queue
+    import threading
+
+    from shoal.launch import free_endpoint
+    from simhub.render import image_key
+    from simhub.wire.keys import Keys
+    from simhub.wire.messages import CameraFrame
+    from simhub.wire.session import open_session, zenoh_config
+    from tracker.camera.node import CameraLoop
+
+    cam, detector = camera_and_detector(resolution=(640, 360))
+    xy, heading = ring(3)
+    good = cam.frame(5, {i: (xy[i], heading[i]) for i in range(3)}, 1.0)
+    other_size = SyntheticCamera(VideoSettings(resolution=(320, 180), occlusion_rate=0.0)).frame(6, {}, 1.0)
+    frames: queue.SimpleQueue = queue.SimpleQueue()
+    stop = threading.Event()
+    with open_session(zenoh_config("peer", listen=[free_endpoint()]), "test") as session:
+        sub = session.declare_subscriber(Keys().detections, lambda s: frames.put(s.payload.to_bytes()))
+        loop = CameraLoop(session, CameraNode(detector))
+        runner = threading.Thread(target=loop.run_images, args=(stop,))
+        runner.start()
+        try:
+            for _ in range(200):  # until the loop's subscriber is declared
+                if loop.subscribers:
+                    break
+                stop.wait(0.01)
+            key = image_key("shoal")
+            session.put(key, b"\x00 not an image", attachment=b'{"frame": 1}')
+            session.put(key, good["payload"], attachment=b"not json")
+            session.put(key, other_size["payload"], attachment=other_size["attachment"])
+            session.put(key, good["payload"], attachment=good["attachment"])
+            frame = CameraFrame.decode(frames.get(timeout=10))
+        finally:
+            stop.set()
+            runner.join(10)
+            loop.close()
+            sub.undeclare()
+    assert frame.frame == 5 and len(frame.detections) == 3
+    assert loop.published == 1 and loop.rejects.counts() == {"image": 2, "size": 1}
