@@ -29,6 +29,7 @@ from shoal.process import PARENT_ENV, install_stop_signals
 from simhub.actions import STEP_HZ
 from simhub.errors import ShoalError
 from simhub.formation import DEFAULT_RADIUS_CM
+from simhub.render import VideoSettings
 from simhub.wire.keys import DEFAULT_NAMESPACE
 from simhub.wire.messages import MODES
 
@@ -72,7 +73,11 @@ class LaunchSettings:
     """Per-fish credentials, certificates and access control in the router (simhub.wire.security); TLS
     on the default endpoint or a given `tls/` one."""
     source: str = "hub"
-    """'hub': the hub observes; 'tracker': the hub publishes camera frames and a tracker process observes."""
+    """'hub': the hub observes; 'tracker': the hub publishes simulated detections and a tracker process observes;
+    'camera': the hub publishes images of the pool (the synthetic camera), `shoal camera` detects the robots in
+    them and the tracker observes (docs/camera.md)."""
+    camera_args: list[str] = field(default_factory=list)
+    """Extra `shoal camera` options (with source 'camera')."""
     hub_args: list[str] = field(default_factory=list)
     """Extra `shoal hub` options (e.g. --dynamics cpg)."""
     tracker_args: list[str] = field(default_factory=list)
@@ -257,8 +262,20 @@ def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = N
                 *settings.hub_args, *creds.get("hub", []),
                 *(["--on-leave", "stop"] if settings.respawn else []),
             ]  # fmt: skip
-            if settings.source == "tracker":
-                hub_argv += ["--output", "detections"]
+            if settings.source == "camera":
+                hub_argv += ["--output", "video"]
+                resolution = _option(hub_argv, "--resolution")
+                calibration = Path(tmp) / "calibration.json"
+                _calibrate_synthetic(calibration, resolution)
+                camera_argv = ["camera", "--images", "--calibration", str(calibration), "--connect", endpoint,
+                               "--namespace", settings.namespace, *settings.camera_args,
+                               *creds.get("operator", [])]  # fmt: skip
+                camera = Child("camera", camera_argv, sink)
+                children.append(camera)
+                _wait_ready(camera, 20.0, stop)
+            if settings.source in ("tracker", "camera"):
+                if settings.source == "tracker":
+                    hub_argv += ["--output", "detections"]
                 tracker_argv = [
                     "tracker",
                     "--connect",
@@ -320,6 +337,7 @@ def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = N
                 c.terminate()  # all at once, then wait for each
             order = (
                 "hub",
+                "camera",
                 "tracker",
                 "recorder",
                 "view",
@@ -334,7 +352,7 @@ def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = N
             what = "interrupted before the hub finished" if interrupted else f"the hub exited with code {hub_code}"
             raise ShoalError(f"launch failed: {what}" + (f"; its last lines:\n{tail}" if tail else ""))
         summary = json.loads(summary_path.read_text())
-        if settings.source == "tracker":
+        if settings.source in ("tracker", "camera"):
             summary["tracking"] = _tracking(summary, tracker_summary_path)
     summary["endpoint"] = endpoint
     summary["interrupted"] = interrupted
@@ -354,7 +372,9 @@ def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = N
         part: sum(a[f"cpu_s_{part}"] or 0.0 for a in summary["agents"]) for part in ("startup", "steps")
     }
     summary["restarts"] = {str(i): n for i, n in restarts.items()}
-    summary["cpu_s"] = {c.name: c.cpu_s for c in children if c.name in ("router", "hub", "recorder", "tracker", "view")}
+    summary["cpu_s"] = {
+        c.name: c.cpu_s for c in children if c.name in ("router", "hub", "recorder", "camera", "tracker", "view")
+    }
     if settings.record:
         summary["record"] = str(Path(settings.record).resolve())
     return summary
@@ -386,6 +406,21 @@ def _wait_ready(child: Child, timeout_s: float, stop: threading.Event) -> None:
         if child.popen.poll() is not None or time.monotonic() > deadline or stop.is_set():
             tail = "; ".join(child.lines[-3:])
             raise ShoalError(f"{child.name} did not start: {tail or 'no output'}")
+
+
+def _option(argv: list[str], name: str) -> str | None:
+    """The value of the last `name VALUE` in argv, or None."""
+    values = [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == name]
+    return values[-1] if values else None
+
+
+def _calibrate_synthetic(path: Path, resolution: str | None) -> None:
+    """The synthetic camera's calibration (`shoal camera calibrate --corners synthetic`), written to `path`."""
+    argv = [sys.executable, "-m", "shoal", "camera", "calibrate", "--corners", "synthetic", "-o", str(path)]
+    argv += ["--resolution", resolution or "x".join(map(str, VideoSettings().resolution))]
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=60)
+    if done.returncode != 0:
+        raise ShoalError(f"launch failed: the synthetic camera's calibration: {done.stderr.strip()[-300:]}")
 
 
 def _tracking(hub_summary: dict, tracker_summary: Path) -> dict | None:

@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import json
 import math
+import subprocess
 
 import pytest
 
 cv2 = pytest.importorskip("cv2")
+
+from procs import SHOAL  # noqa: E402
 
 from replay.recording import read_recording  # noqa: E402
 from simhub.render import VideoSettings, image_key, pool_corners_px  # noqa: E402
@@ -63,3 +66,15 @@ def test_the_hub_s_images_are_detected_tracked_and_acted_on_and_the_recording_sh
     last = states[-1]
     moved = [math.dist(a, b) for a, b in zip(states[0]["xy_cm"], last["xy_cm"], strict=True)]
     assert min(moved) > 10  # every fish swam
+
+
+def test_launch_source_camera_runs_the_chain_with_the_synthetic_camera_s_calibration():
+    """`shoal launch --source camera`: hub images -> shoal camera -> tracker -> agents, all by the launcher."""
+    out = subprocess.run([*SHOAL, "launch", "--fish", "3", "--source", "camera", "--steps", "60", "--policy",
+                          "classical", "--json"], capture_output=True, text=True, timeout=240)  # fmt: skip
+    assert out.returncode == 0, out.stderr[-2000:]
+    summary = json.loads(out.stdout)
+    assert summary["steps"] == 60 and summary["missing_actions"] <= 6
+    assert summary["tracking"]["frames"] >= 54 and summary["tracking"]["id_switches"] == 0
+    assert summary["tracking"]["rmse_cm"] < 3.0 and summary["cpu_s"]["camera"] is not None
+    assert "camera | camera stopped" in out.stderr

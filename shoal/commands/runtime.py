@@ -120,8 +120,9 @@ def add_parsers(sub) -> None:
                         help="agent watchdog in s")  # fmt: skip
     launch.add_argument("--plot", help="PNG of the run")
     launch.add_argument("--dynamics", type=dynamics_arg, default=s.model.dynamics, help=DYNAMICS_HELP)
-    launch.add_argument("--source", choices=("hub", "tracker"), default=default_of(LaunchSettings, "source"),
-                        help="observations from the hub (default) or from a tracker fed by the camera")  # fmt: skip
+    launch.add_argument("--source", choices=("hub", "tracker", "camera"), default=default_of(LaunchSettings, "source"),
+                        help="observations from the hub (default), from a tracker fed by simulated detections, or "
+                        "from a tracker fed by `shoal camera` reading the synthetic camera's images")  # fmt: skip
     _camera_options(launch, "with --source tracker: ")
     launch.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     launch.add_argument("--secure", action="store_true", help="per-fish credentials and access control (shoal keys)")
@@ -257,14 +258,15 @@ def cmd_launch(args: argparse.Namespace) -> int:
     """Router, hub and one agent process per fish; a summary at the end."""
     from shoal.launch import LaunchSettings, format_summary, launch
 
-    tracker = args.source == "tracker"
+    tracker = args.source in ("tracker", "camera")
     camera = ["--miss-rate", str(args.miss_rate), "--false-positive-rate", str(args.false_positive_rate)]
     heading = ["--heading-noise", str(args.heading_noise)]
     settings = LaunchSettings(
         fish=args.fish, policy=args.policy, mode=args.mode, steps=args.steps, duration_s=args.duration, seed=args.seed,
         listen=args.listen, record=args.record, radius_cm=args.radius, slots=args.slots, hz=args.hz,
         deadline_s=args.deadline, watchdog_s=args.watchdog, plot=args.plot, source=args.source, secure=args.secure,
-        respawn=args.respawn, hub_args=["--dynamics", args.dynamics] + (camera + heading if tracker else []),
+        respawn=args.respawn,
+        hub_args=["--dynamics", args.dynamics] + (camera + heading if args.source == "tracker" else []),
         tracker_args=heading if tracker else [], view_port=args.view,
     )  # fmt: skip
     summary = launch(settings)
