@@ -312,6 +312,7 @@ def throughput(rounds: int, steps: int, publishers: int, folder: Path, bar) -> d
     for r in range(rounds):
         for receiver in ("bare", "recorder") if r % 2 == 0 else ("recorder", "bare"):
             runs[receiver].append(throughput_run(receiver, steps, cycle_path, publishers, folder))
+            runs[receiver][-1]["other_benchmarks"] = len(others_running())
             bar.update()
     med = lambda xs: float(np.median(xs))  # noqa: E731
     rows = {}
@@ -345,6 +346,7 @@ def throughput(rounds: int, steps: int, publishers: int, folder: Path, bar) -> d
         "ratio": ratio,
         "ratio_written": rows["recorder"]["written_per_s"] / rows["bare"]["received_per_s"],
         "ratio_by_round": per_round,
+        "runs_beside_other_benchmarks": sum(x["other_benchmarks"] > 0 for rs in runs.values() for x in rs),
         "ratio_met": ratio >= RATIO_TARGET,
         "ratio_written_met": rows["recorder"]["written_per_s"] / rows["bare"]["received_per_s"] >= RATIO_TARGET,
         "dropped_met": rows["recorder"]["dropped"] == 0,
@@ -392,6 +394,7 @@ def cost(pairs: int, fish: int, steps: int, policy: str, folder: Path, bar) -> d
         got = {}
         for recorded in (False, True) if p % 2 == 0 else (True, False):
             got[recorded] = launch_run(folder / f"cost-{p}.mcap" if recorded else None, fish, steps, policy)
+            got[recorded]["other_benchmarks"] = len(others_running())
             bar.update()
         rows.append({
             "order": "without, with" if p % 2 == 0 else "with, without",
@@ -411,6 +414,7 @@ def cost(pairs: int, fish: int, steps: int, policy: str, folder: Path, bar) -> d
         "ratio_range": [min(ratios), max(ratios)],
         "ratio_met": float(np.median(ratios)) <= COST_TARGET,
         "states_lost": sum(r["with"]["states_lost"] for r in rows),
+        "runs_beside_other_benchmarks": sum(r[k]["other_benchmarks"] > 0 for r in rows for k in ("with", "without")),
         "by_pair": rows,
     }
 
@@ -472,7 +476,12 @@ def summarise_profile(path: Path, top: int = 15) -> dict:
 
 def format_tables(results: dict) -> str:
     """The throughput and cost figures as markdown tables, with the targets."""
-    lines = []
+    w = results["waited_for_other_benchmarks"]
+    lines = [
+        f"{results['date']}, {results['machine']}; waited {w['waited_s']:g} s for other benchmarks"
+        + (" and gave up: measured beside them" if w["gave_up"] else ""),
+        "",
+    ]
     t = results.get("throughput")
     if t:
         lines += [
@@ -497,7 +506,8 @@ def format_tables(results: dict) -> str:
         lines += [
             f"recorder / bare, received/s: {t['ratio']:.2f} (>= {RATIO_TARGET}: {verdict[t['ratio_met']]}; "
             f"by round {by_round}); written/s: {t['ratio_written']:.2f} ({verdict[t['ratio_written_met']]})",
-            f"recorder dropped: {t['recorder']['dropped']} (0: {verdict[t['dropped_met']]})",
+            f"recorder dropped: {t['recorder']['dropped']} (0: {verdict[t['dropped_met']]}); runs beside another "
+            f"benchmark: {t['runs_beside_other_benchmarks']} of {2 * t['rounds']}",
             "",
         ]
     c = results.get("cost")
@@ -515,7 +525,8 @@ def format_tables(results: dict) -> str:
         lo, hi = c["ratio_range"]
         lines.append(
             f"median with / without: {c['ratio']:.3f} ({lo:.3f}-{hi:.3f}; <= {COST_TARGET}: "
-            f"{'met' if c['ratio_met'] else 'NOT met'})"
+            f"{'met' if c['ratio_met'] else 'NOT met'}); runs beside another benchmark: "
+            f"{c['runs_beside_other_benchmarks']} of {2 * c['pairs']}"
         )
     return "\n".join(lines)
 
@@ -560,12 +571,13 @@ def main() -> None:
     from tqdm import tqdm
 
     sys.path.insert(0, str(ROOT))
+    waited = wait_for_quiet(args.wait_limit)
     results: dict = {
         "date": datetime.now().isoformat(timespec="minutes"),
         "machine": machine(),
         "command": " ".join(["python", "benchmarks/bench_recorder.py", *sys.argv[1:]]),
+        "waited_for_other_benchmarks": waited,
         "load_average_at_start": os.getloadavg(),
-        "waited_for_other_benchmarks": wait_for_quiet(args.wait_limit),
     }
     with tempfile.TemporaryDirectory(prefix="shoal-bench-recorder-") as tmp:
         folder = Path(tmp)
