@@ -15,21 +15,25 @@ from simhub.errors import ShoalError
 POLICY_DIR = Path(__file__).parent / "policies"
 DEFAULT_POLICY = POLICY_DIR / "default.npz"
 """The shipped C2VDN policy (how it was made: agents/policies/README.md)."""
-POLICY_NAMES = ("classical", "default", "explore")
+MIXED_POLICY = POLICY_DIR / "mixed.npz"
+"""C2VDN trained on 3- and 5-fish rounds: better spacing from 4 to 30 fish (agents/policies/README.md)."""
+POLICY_NAMES = ("classical", "default", "mixed", "explore")
 """Names `load_policy` resolves; anything else is read as a path to a policy file."""
 
 
 def load_policy(
     name_or_path: str | Path, perceptual_radius_cm: float = 40.0
 ) -> ClassicalController | ExploringController | NumpyPolicy:
-    """'classical', 'default' (the shipped C2VDN policy), 'explore' (classical with held random
-    actions, for recording motion data), or the path of a policy file (.npz)."""
+    """'classical', 'default' (the shipped C2VDN policy), 'mixed' (C2VDN trained on 3 and 5 fish), 'explore'
+    (classical with held random actions, for recording motion data), or the path of a policy file (.npz)."""
     if name_or_path == "classical":
         return ClassicalController(perceptual_radius_cm=perceptual_radius_cm)
     if name_or_path == "explore":
         return ExploringController(classical=ClassicalController(perceptual_radius_cm=perceptual_radius_cm))
     if name_or_path == "default":
         return load_policy_file(DEFAULT_POLICY)
+    if name_or_path == "mixed":
+        return load_policy_file(MIXED_POLICY)
     path = Path(name_or_path)
     if not path.exists():
         raise ShoalError(f"policy must be one of {', '.join(POLICY_NAMES)} or a policy file, got {str(name_or_path)!r}")

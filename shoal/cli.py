@@ -60,7 +60,10 @@ def dynamics_arg(text: str) -> str:
     return text if path is None else f"learned:{path.resolve()}"  # child processes and recordings get a full path
 
 
-POLICY_HELP = "default (shipped C2VDN), classical, explore (for recording motion data) or a policy file"
+POLICY_HELP = (
+    "default (shipped C2VDN), mixed (C2VDN trained on 3 and 5 fish: better spacing at 4-30 fish), classical, "
+    "explore (for recording motion data) or a policy file"
+)
 SLOTS_HELP = "formation: equal (default), equilateral, isosceles_right, right_30_60, or slot angles in degrees"
 DYNAMICS_HELP = (
     "fish model: table (Table I, default), cpg (CPG transients), reference or reference-b (the two reference "
