@@ -134,7 +134,7 @@ def test_policy_files_of_another_layout_or_format_are_refused(trained, tmp_path)
     garbage.write_text("hello")
     with pytest.raises(ShoalError, match="is not a shoal policy"):
         load_policy(garbage)
-    with pytest.raises(ShoalError, match="policy must be one of classical, default, explore or a policy file"):
+    with pytest.raises(ShoalError, match="policy must be one of classical, default, mixed, explore or a policy file"):
         load_policy(tmp_path / "missing.npz")
 
 

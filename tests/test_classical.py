@@ -56,6 +56,6 @@ def test_act_is_a_pure_function_of_the_observation():
 
 def test_unknown_policy_names_are_refused():
     assert load_policy("classical").name == "classical"
-    message = "policy must be one of classical, default, explore or a policy file, got 'c3vdn'"
+    message = "policy must be one of classical, default, mixed, explore or a policy file, got 'c3vdn'"
     with pytest.raises(ShoalError, match=message):
         load_policy("c3vdn")

@@ -66,7 +66,7 @@ def test_demo_runs_the_main_job_and_says_what_it_is(tmp_path):
         (["--fish", "1"], "number of fish must be an integer >= 2, got 1"),
         (["--fish", "3", "--slots", "0,90"], "slot list must have one angle per fish (3), got 2"),
         (["--steps", "0"], "steps must be an integer >= 1, got 0"),
-        (["--policy", "nope"], "policy must be one of classical, default, explore or a policy file, got 'nope'"),
+        (["--policy", "nope"], "policy must be one of classical, default, mixed, explore or a policy file, got 'nope'"),
         (["--radius", "nan"], "radius_cm must be a finite number > 0, got nan"),
         (["--slots", "a,b"], "expected a preset"),
         (["--dynamics", "euler"], "dynamics must be table, cpg, reference, reference-b or learned:MODEL, got 'euler'"),
