@@ -1,7 +1,7 @@
 """The recorder (issue 15): its messages per second against a bare Zenoh subscriber's, and its cost to a lockstep run.
 
-    python benchmarks/bench_recorder.py                            # 5 throughput rounds, 5 lockstep pairs
-    python benchmarks/bench_recorder.py --rounds 7 --pairs 0 --profile /tmp/recorder-profile
+    python benchmarks/bench_recorder.py              # 5 throughput rounds, 5 + 5 lockstep pairs (about 8 min)
+    python benchmarks/bench_recorder.py --rounds 7 --pairs 0 --bare-pairs 0 --profile /tmp/recorder-profile
 
 Throughput: one router (bench_floor's: eclipse-zenoh in router mode as `shoal router` configures
 it) and `--publishers` publisher processes that import zenoh and the standard library only. They
@@ -27,11 +27,15 @@ publisher waits until every one of its publishers has a matching subscriber).
 
 Cost: `shoal launch --fish 10 --policy classical --steps 1000 --json` with and without
 `--record FILE`, `--pairs` pairs, the order within a pair alternating; each run's median step_ms
-from the launch summary, the ratio with / without per pair, and the median of those ratios.
+from the launch summary, the ratio with / without per pair, and the median of those ratios. The
+same pairs with, instead of the recorder, this file's bare subscriber on the launch's router
+(`--bare-pairs`) give the cost of any one more subscriber of every message: the router sends
+each message twice and one more process wakes for each, which no recorder can avoid.
 
-Final figures should be taken on a quiet machine: the benchmark first waits (polling every 30 s,
-at most 40 min) while another benchmark (bench_soak.py, bench_camera.py, shoal train) runs, and
-says in its JSON whether it waited, for how long, and whether it gave up.
+Final figures should be taken on a quiet machine: before its first run and before each next one
+the benchmark waits (polling every 30 s, at most `--wait-limit`, 40 min, in all) while another
+benchmark (bench_soak.py, bench_camera.py, shoal train) runs; its JSON says how long it waited,
+whether it gave up, and how many runs had another benchmark beside them at their end.
 """
 
 from __future__ import annotations
@@ -302,7 +306,7 @@ def throughput_run(
     return out
 
 
-def throughput(rounds: int, steps: int, publishers: int, folder: Path, bar) -> dict:
+def throughput(rounds: int, steps: int, publishers: int, folder: Path, bar, gate: QuietGate) -> dict:
     """`rounds` rounds of a bare run and a recorder run (which goes first alternating); medians and the ratio."""
     import numpy as np
 
@@ -311,6 +315,7 @@ def throughput(rounds: int, steps: int, publishers: int, folder: Path, bar) -> d
     runs: dict[str, list[dict]] = {"bare": [], "recorder": []}
     for r in range(rounds):
         for receiver in ("bare", "recorder") if r % 2 == 0 else ("recorder", "bare"):
+            gate.wait()
             runs[receiver].append(throughput_run(receiver, steps, cycle_path, publishers, folder))
             runs[receiver][-1]["other_benchmarks"] = len(others_running())
             bar.update()
@@ -357,23 +362,61 @@ def throughput(rounds: int, steps: int, publishers: int, folder: Path, bar) -> d
     }
 
 
-def launch_run(record: Path | None, fish: int, steps: int, policy: str) -> dict:
-    """One `shoal launch ... --json` (with `--record` if given): its median and p99 step, and what the file holds."""
+def wait_for_port(endpoint: str, timeout_s: float = 30.0) -> None:
+    """Wait until a tcp/HOST:PORT endpoint accepts connections (the launch's router is up)."""
+    import socket
+
+    host, port = endpoint.removeprefix("tcp/").rsplit(":", 1)
+    due = time.monotonic() + timeout_s
+    while True:
+        try:
+            with socket.create_connection((host, int(port)), timeout=0.5):
+                return
+        except OSError:
+            if time.monotonic() > due:
+                raise RuntimeError(f"nothing listens on {endpoint} after {timeout_s:g} s") from None
+            time.sleep(0.05)
+
+
+def launch_run(arm: str, fish: int, steps: int, policy: str, folder: Path) -> dict:
+    """One `shoal launch ... --json`: alone (arm 'none'), with `--record FILE` ('record') or with this file's bare
+    subscriber on the launch's router ('subscriber'); its median and p99 step, and what the arm received."""
+    endpoint = free_endpoint()
+    record = folder / f"cost-{time.time_ns()}.mcap"
     cmd = [sys.executable, "-m", "shoal", "launch", "--fish", str(fish), "--policy", policy, "--steps", str(steps),
-           "--json", *(["--record", str(record)] if record else [])]  # fmt: skip
-    out = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=record.parent if record else None)
-    if out.returncode != 0:
-        raise RuntimeError(f"shoal launch exited {out.returncode}: {out.stderr[-2000:]}")
-    summary = json.loads(out.stdout)
+           "--listen", endpoint, "--json", *(["--record", str(record)] if arm == "record" else [])]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=folder)
+    sub = None
+    try:
+        if arm == "subscriber":  # subscribed while the launch starts its agents, long before the hub's first step
+            wait_for_port(endpoint)
+            sub = own("subscriber", "--endpoint", endpoint)
+            sub.wait_ready()
+        stdout, stderr = proc.communicate(timeout=600)
+        if proc.returncode != 0:
+            raise RuntimeError(f"shoal launch exited {proc.returncode}: {stderr[-2000:]}")
+        if sub is not None:
+            sub.tell("count")
+            received = json.loads(sub.expect("{", 30))["received"]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        if sub is not None:
+            sub.stop()
+    summary = json.loads(stdout)
     row = {
-        "recorded": record is not None,
+        "arm": arm,
         "steps": summary["steps"],
         "step_median_ms": summary["step_ms"]["median"],
         "step_p99_ms": summary["step_ms"]["p99"],
         "missing_actions": summary["missing_actions"],
         "cpu_s": summary["cpu_s"],
     }
-    if record is not None:
+    if arm == "subscriber":
+        row["messages_received"] = received
+        row["missed_some"] = received < summary["steps"] * (2 * fish + 1)  # each step's observations, actions, state
+    if arm == "record":
         from replay.recording import read_recording
 
         rec = read_recording(record)
@@ -385,38 +428,44 @@ def launch_run(record: Path | None, fish: int, steps: int, policy: str) -> dict:
     return row
 
 
-def cost(pairs: int, fish: int, steps: int, policy: str, folder: Path, bar) -> dict:
-    """`pairs` pairs of launches without and with recording, the order within a pair alternating."""
+def cost(arm: str, pairs: int, fish: int, steps: int, policy: str, folder: Path, bar, gate: QuietGate) -> dict:
+    """`pairs` pairs of launches without and with `arm` (record, subscriber), the order within a pair alternating."""
     import numpy as np
 
     rows = []
     for p in range(pairs):
         got = {}
-        for recorded in (False, True) if p % 2 == 0 else (True, False):
-            got[recorded] = launch_run(folder / f"cost-{p}.mcap" if recorded else None, fish, steps, policy)
-            got[recorded]["other_benchmarks"] = len(others_running())
+        for what in ("none", arm) if p % 2 == 0 else (arm, "none"):
+            gate.wait()
+            got[what] = launch_run(what, fish, steps, policy, folder)
+            got[what]["other_benchmarks"] = len(others_running())
             bar.update()
         rows.append({
             "order": "without, with" if p % 2 == 0 else "with, without",
-            "without_ms": got[False]["step_median_ms"],
-            "with_ms": got[True]["step_median_ms"],
-            "ratio": got[True]["step_median_ms"] / got[False]["step_median_ms"],
-            "without": got[False],
-            "with": got[True],
+            "without_ms": got["none"]["step_median_ms"],
+            "with_ms": got[arm]["step_median_ms"],
+            "ratio": got[arm]["step_median_ms"] / got["none"]["step_median_ms"],
+            "without": got["none"],
+            "with": got[arm],
         })  # fmt: skip
     ratios = [r["ratio"] for r in rows]
-    return {
-        "command": f"shoal launch --fish {fish} --policy {policy} --steps {steps} --json [--record FILE]",
+    with_what = "--record FILE" if arm == "record" else "a bare Zenoh subscriber of shoal/** on its router"
+    out = {
+        "command": f"shoal launch --fish {fish} --policy {policy} --steps {steps} --json, with and without {with_what}",
         "pairs": pairs,
         "without_median_ms": float(np.median([r["without_ms"] for r in rows])),
         "with_median_ms": float(np.median([r["with_ms"] for r in rows])),
         "ratio": float(np.median(ratios)),
         "ratio_range": [min(ratios), max(ratios)],
         "ratio_met": float(np.median(ratios)) <= COST_TARGET,
-        "states_lost": sum(r["with"]["states_lost"] for r in rows),
         "runs_beside_other_benchmarks": sum(r[k]["other_benchmarks"] > 0 for r in rows for k in ("with", "without")),
         "by_pair": rows,
     }
+    if arm == "record":
+        out["states_lost"] = sum(r["with"]["states_lost"] for r in rows)
+    else:
+        out["runs_missing_messages"] = sum(r["with"]["missed_some"] for r in rows)
+    return out
 
 
 def others_running() -> list[str]:
@@ -428,16 +477,30 @@ def others_running() -> list[str]:
     return found
 
 
-def wait_for_quiet(limit_s: float, poll_s: float = 30.0) -> dict:
-    """Wait while another benchmark runs, at most limit_s; what was found and how long it took."""
-    started = time.monotonic()
-    first = others_running()
-    busy = first
-    while busy and time.monotonic() - started < limit_s:
-        print(f"waiting for {len(busy)} other benchmark process(es): {busy[0][:100]}", file=sys.stderr, flush=True)
-        time.sleep(poll_s)
+class QuietGate:
+    """Waits while another benchmark runs (pgrep every poll_s), before the first run and before each next one,
+    at most limit_s in all; then measures anyway and says so."""
+
+    def __init__(self, limit_s: float, poll_s: float = 30.0) -> None:
+        self.limit_s, self.poll_s = limit_s, poll_s
+        self.found_at_start = others_running()
+        self.waited_s = 0.0
+        self.gave_up = False
+
+    def wait(self) -> None:
+        """Return once no other benchmark runs, or at once if the waiting budget is spent."""
         busy = others_running()
-    return {"found_at_start": first, "waited_s": round(time.monotonic() - started, 1), "gave_up": bool(busy)}
+        while busy and self.waited_s < self.limit_s:
+            print(f"waiting for {len(busy)} other benchmark process(es): {busy[0][:100]}", file=sys.stderr, flush=True)
+            started = time.monotonic()
+            time.sleep(min(self.poll_s, self.limit_s - self.waited_s))
+            self.waited_s += time.monotonic() - started
+            busy = others_running()
+        self.gave_up = self.gave_up or bool(busy)
+
+    def report(self) -> dict:
+        """What was running at the start, the seconds waited in all, and whether it measured beside another."""
+        return {"found_at_start": self.found_at_start, "waited_s": round(self.waited_s, 1), "gave_up": self.gave_up}
 
 
 PROFILE_FOCUS = ("replay/", "mcap/", "simhub/", "zstandard/", "json/", "foxglove/")
@@ -510,23 +573,32 @@ def format_tables(results: dict) -> str:
             f"benchmark: {t['runs_beside_other_benchmarks']} of {2 * t['rounds']}",
             "",
         ]
-    c = results.get("cost")
-    if c:
+    for key, title in (("cost", "Cost of recording"), ("cost_bare_subscriber", "Cost of a bare subscriber")):
+        c = results.get(key)
+        if not c:
+            continue
+        lost = "states lost" if key == "cost" else "messages received"
         lines += [
-            f"Cost: {c['command']}, {c['pairs']} pairs",
-            "| pair | order | without: median step ms | with | with / without | states lost |",
+            f"{title}: {c['command']}, {c['pairs']} pairs",
+            f"| pair | order | without: median step ms | with | with / without | {lost} |",
             "|---:|---|---:|---:|---:|---:|",
         ]
         for i, p in enumerate(c["by_pair"]):
+            got = p["with"]["states_lost"] if key == "cost" else p["with"]["messages_received"]
             lines.append(
-                f"| {i} | {p['order']} | {p['without_ms']:.2f} | {p['with_ms']:.2f} | {p['ratio']:.3f} | "
-                f"{p['with']['states_lost']} |"
+                f"| {i} | {p['order']} | {p['without_ms']:.2f} | {p['with_ms']:.2f} | {p['ratio']:.3f} | {got} |"
             )
         lo, hi = c["ratio_range"]
+        target = f"<= {COST_TARGET}: {'met' if c['ratio_met'] else 'NOT met'}; " if key == "cost" else ""
+        lines += [
+            f"median with / without: {c['ratio']:.3f} ({lo:.3f}-{hi:.3f}; {target}runs beside another benchmark: "
+            f"{c['runs_beside_other_benchmarks']} of {2 * c['pairs']})",
+            "",
+        ]
+    if results.get("cost") and results.get("cost_bare_subscriber"):
         lines.append(
-            f"median with / without: {c['ratio']:.3f} ({lo:.3f}-{hi:.3f}; <= {COST_TARGET}: "
-            f"{'met' if c['ratio_met'] else 'NOT met'}); runs beside another benchmark: "
-            f"{c['runs_beside_other_benchmarks']} of {2 * c['pairs']}"
+            "recording's cost over a bare subscriber's: "
+            f"{results['cost']['ratio'] / results['cost_bare_subscriber']['ratio']:.3f}"
         )
     return "\n".join(lines)
 
@@ -547,10 +619,16 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=5000, help="throughput: steps of 21 messages per run")
     parser.add_argument("--publishers", type=int, default=1, help="publisher processes sharing the fish")
     parser.add_argument("--pairs", type=int, default=5, help="cost: launch pairs without and with --record")
+    parser.add_argument(
+        "--bare-pairs",
+        type=int,
+        default=5,
+        help="cost: launch pairs without and with a bare subscriber (any recorder's floor)",
+    )
     parser.add_argument("--launch-steps", type=int, default=1000, help="cost: steps per launch")
     parser.add_argument("--policy", default="classical", help="cost: the launches' policy")
     parser.add_argument("--profile", type=Path, help="folder: one more recorder run under py-spy, its stacks there")
-    parser.add_argument("--wait-limit", type=float, default=2400.0, help="s to wait for other benchmarks to end")
+    parser.add_argument("--wait-limit", type=float, default=2400.0, help="s to wait in all for other benchmarks to end")
     parser.add_argument("--out", default=str(ROOT / "docs" / "runtime" / "bench_recorder.json"))
     parser.add_argument("--role", choices=["publisher", "subscriber"], help=argparse.SUPPRESS)
     parser.add_argument("--endpoint", help=argparse.SUPPRESS)
@@ -571,21 +649,26 @@ def main() -> None:
     from tqdm import tqdm
 
     sys.path.insert(0, str(ROOT))
-    waited = wait_for_quiet(args.wait_limit)
+    gate = QuietGate(args.wait_limit)
+    gate.wait()
     results: dict = {
         "date": datetime.now().isoformat(timespec="minutes"),
         "machine": machine(),
         "command": " ".join(["python", "benchmarks/bench_recorder.py", *sys.argv[1:]]),
-        "waited_for_other_benchmarks": waited,
         "load_average_at_start": os.getloadavg(),
     }
     with tempfile.TemporaryDirectory(prefix="shoal-bench-recorder-") as tmp:
         folder = Path(tmp)
-        with tqdm(total=2 * args.rounds + 2 * args.pairs, desc="recorder") as bar:
+        with tqdm(total=2 * (args.rounds + args.pairs + args.bare_pairs), desc="recorder") as bar:
             if args.rounds:
-                results["throughput"] = throughput(args.rounds, args.steps, args.publishers, folder, bar)
+                results["throughput"] = throughput(args.rounds, args.steps, args.publishers, folder, bar, gate)
             if args.pairs:
-                results["cost"] = cost(args.pairs, FISH, args.launch_steps, args.policy, folder, bar)
+                results["cost"] = cost("record", args.pairs, FISH, args.launch_steps, args.policy, folder, bar, gate)
+            if args.bare_pairs:
+                results["cost_bare_subscriber"] = cost(
+                    "subscriber", args.bare_pairs, FISH, args.launch_steps, args.policy, folder, bar, gate
+                )
+        results["waited_for_other_benchmarks"] = gate.report()
         results["other_benchmarks_at_end"] = others_running()
         if args.profile:
             args.profile.mkdir(parents=True, exist_ok=True)
