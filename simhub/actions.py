@@ -123,9 +123,16 @@ STOP_NAME = "safe_stop"
 """The name of STOP wherever actions are named (replay show, the Foxglove scene, the live view)."""
 
 
+_ACTION_NAMES: dict[int, str] = {}
+"""action_name's table, filled at its first call (the recorder names every fish's action of every state)."""
+
+
 def action_name(index: int) -> str:
     """'high/sharp_left' for an action index 0..14, STOP_NAME for STOP; anything else is refused."""
-    return STOP_NAME if index == STOP else action(index).name
+    if not _ACTION_NAMES:
+        _ACTION_NAMES.update({STOP: STOP_NAME, **{i: action(i).name for i in range(N_ACTIONS)}})
+    name = _ACTION_NAMES.get(index)
+    return name if name is not None else action(index).name  # action() says why the index is refused
 
 
 def validate_actions(actions: np.ndarray, allow_stop: bool = False) -> np.ndarray:

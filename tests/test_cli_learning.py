@@ -92,7 +92,10 @@ def test_eval_of_the_shipped_default_and_classical_prints_a_table():
         ),
         (["train", "--algo", "c2vdn", "--out", "x", "--set", "lr"], "--set expects KEY=JSON_VALUE, got 'lr'"),
         (["train", "--algo", "vdn", "--out", "nowhere", "--resume"], "cannot resume: no checkpoint"),
-        (["eval", "--policy", "missing.npz"], "policy must be one of classical, default, mixed, explore or a policy file"),
+        (
+            ["eval", "--policy", "missing.npz"],
+            "policy must be one of classical, default, mixed, explore or a policy file",
+        ),  # fmt: skip
     ],
 )
 def test_bad_input_is_one_line_and_a_non_zero_exit(args, message, tmp_path):
