@@ -239,10 +239,12 @@ def peak_rss_mb(pid: int) -> float | None:
 class FloorProc:
     """One child of the floor (`bench_floor.py --role ...`), its output lines queued by a reader thread."""
 
-    def __init__(self, role: str, *args: str) -> None:
+    def __init__(self, role: str, *args: str, argv: list[str] | None = None) -> None:
+        """`bench_floor.py --role ROLE ARGS...`, or `python ARGV...` when argv is given."""
         self.role = role
+        argv = [str(Path(__file__).resolve()), "--role", role, *args] if argv is None else argv
         self.popen = subprocess.Popen(
-            [sys.executable, str(Path(__file__).resolve()), "--role", role, *args],
+            [sys.executable, *argv],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,

@@ -43,11 +43,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import queue
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
@@ -149,20 +147,7 @@ class Proc(FloorProc):
     """A child of this benchmark (`python ARGV...`), read and told as bench_floor's children are."""
 
     def __init__(self, role: str, argv: list[str]) -> None:
-        self.role = role
-        self.popen = subprocess.Popen(
-            [sys.executable, *argv],
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            bufsize=1,
-            env={**os.environ, "PYTHONUNBUFFERED": "1"},
-        )
-        self.lines: queue.SimpleQueue = queue.SimpleQueue()
-        self.tail: list[str] = []
-        self.shoal_modules: list[str] | None = None
-        threading.Thread(target=self._read, daemon=True).start()
+        super().__init__(role, argv=argv)
 
 
 def own(role: str, *args: str) -> Proc:

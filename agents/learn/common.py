@@ -86,20 +86,14 @@ class EnsembleMLP(nn.Module):
         """(B, S, in) -> (B, S, out), stream s on agent s; (B, N, in) with N != S: every agent through every
         stream, the streams' outputs averaged (the 'mean' stream rule, as a policy file applies it to N fish)."""
         n_streams = self.layers[0].weight.shape[0]
-        if x.shape[1] != n_streams:
-            b, n, f = x.shape
-            h = x.reshape(1, b * n, f).expand(n_streams, b * n, f)
-            for k, layer in enumerate(self.layers):
-                h = layer(h)
-                if k < len(self.layers) - 1:
-                    h = torch.relu(h)
-            return h.mean(dim=0).reshape(b, n, -1)
-        h = x.transpose(0, 1)
+        b, n, f = x.shape
+        every_stream = n != n_streams
+        h = x.reshape(1, b * n, f).expand(n_streams, b * n, f) if every_stream else x.transpose(0, 1)
         for k, layer in enumerate(self.layers):
             h = layer(h)
             if k < len(self.layers) - 1:
                 h = torch.relu(h)
-        return h.transpose(0, 1)
+        return h.mean(dim=0).reshape(b, n, -1) if every_stream else h.transpose(0, 1)
 
     def export(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """The layers as numpy arrays, weights (S, in, out)."""
