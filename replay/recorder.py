@@ -3,7 +3,8 @@
 log_time is when the recorder received a sample (ns since the Unix epoch), publish_time the
 message's own `stamp`. Chunks are zstd-compressed and closed at least every `flush_s`
 seconds, so a recorder killed mid-run loses at most about that much (`shoal replay
-recover` keeps the rest). Beside the raw channels, each swarm state is also drawn as a
+recover` keeps the rest). Beside the raw channels, swarm states are also drawn, at most `scene_hz`
+per second of log time (SCENE_HZ, what a display shows; 0: every state), as a
 `foxglove.SceneUpdate` on `/foxglove/scene` with the `world` -> `pool` `foxglove.FrameTransform`
 on `/tf` (replay.foxglove): those two channels carry the Foxglove SDK's protobuf schemas and
 encoding, the shoal channels JSON and their JSON Schemas; the camera's images (`NAMESPACE/camera/image`,
@@ -44,6 +45,9 @@ PROFILE = "shoal"
 """The MCAP profile: the shoal protocol's JSON messages and schemas (docs/protocol.md), beside Foxglove's scene."""
 RUN_METADATA = "shoal.run"
 FLUSH_S = 1.0
+SCENE_HZ = 30.0
+"""States drawn as a Foxglove scene per second of log time at most: drawing is most of the recorder's work, and a
+lockstep run's hundreds of states a second are more than any display shows (every state is recorded raw)."""
 CHUNK_BYTES = 4 << 20
 QUIET_S = 0.2
 """On stop, the recorder keeps writing until no sample has arrived for this long."""
@@ -100,6 +104,13 @@ def check_flush_s(flush_s: float) -> float:
     return flush_s
 
 
+def check_scene_hz(scene_hz: float) -> float:
+    """scene_hz, or a one-line error: a number of states drawn per second, >= 0 (0: every state)."""
+    if not scene_hz >= 0 or scene_hz == float("inf"):
+        raise ShoalError(f"--scene-hz must be a number >= 0 (0: draw every state), got {scene_hz!r}")
+    return scene_hz
+
+
 def message_type(payload: bytes) -> str | None:
     """The "type" of a JSON message, read without parsing when it comes first (as shoal writes it)."""
     if payload.startswith(_TYPE_PREFIX):
@@ -130,7 +141,12 @@ class Recorder:
     """Writes samples handed over by Zenoh callbacks to one MCAP file."""
 
     def __init__(
-        self, path: str | Path, meta: dict[str, str] | None = None, flush_s: float = FLUSH_S, image_topic: str = ""
+        self,
+        path: str | Path,
+        meta: dict[str, str] | None = None,
+        flush_s: float = FLUSH_S,
+        image_topic: str = "",
+        scene_hz: float = SCENE_HZ,
     ) -> None:
         self.path = Path(path)
         if self.path.is_dir():
@@ -138,6 +154,8 @@ class Recorder:
         if self.path.exists():
             raise ShoalError(f"record output {str(self.path)!r} exists: choose another name or delete it first")
         self.flush_s = check_flush_s(flush_s)
+        self._scene_period_ns = int(1e9 / check_scene_hz(scene_hz)) if scene_hz else 0
+        self._last_scene_ns: int | None = None
         self.image_topic = image_topic
         """The key of the camera's images (protobuf, not JSON); '' for none."""
         self.meta = {k: str(v) for k, v in (meta or {}).items()}
@@ -217,13 +235,16 @@ class Recorder:
         elif kind == "shoal.HubStatus":
             self._last_status = payload
         elif kind == "shoal.SwarmState":
-            self._write_scene(payload, log_time_ns, publish)
+            last = self._last_scene_ns
+            if last is None or log_time_ns - last >= self._scene_period_ns or log_time_ns < last:
+                self._write_scene(payload, log_time_ns, publish)
 
     def _write_scene(self, payload: bytes, log_time_ns: int, publish_ns: int) -> None:
         try:
             drawn = self._scenes.messages(json.loads(payload))
         except Exception:  # noqa: BLE001 - the state is not schema-checked here: any malformed one is recorded raw
             return  # and just gets no drawing
+        self._last_scene_ns = log_time_ns
         for topic, data in drawn:
             self._writer.add_message(self._foxglove_channel_id(topic), log_time_ns, data, publish_ns)
             self.counts[topic] = self.counts.get(topic, 0) + 1
@@ -282,12 +303,13 @@ def run_recorder(
     meta: dict[str, str] | None = None,
     stop: threading.Event | None = None,
     flush_s: float = FLUSH_S,
+    scene_hz: float = SCENE_HZ,
 ) -> dict:
-    """Record until `stop` is set, closing a chunk every `flush_s` s; returns message counts."""
+    """Record until `stop` is set, closing a chunk every `flush_s` s, drawing `scene_hz` scenes a second; counts."""
     stop = stop or threading.Event()
     ns = Keys(namespace)
     run = {"namespace": namespace, "keys": json.dumps(keys or [ns.everything]), **(meta or {})}
-    recorder = Recorder(path, run, flush_s, image_topic=image_key(namespace))
+    recorder = Recorder(path, run, flush_s, image_topic=image_key(namespace), scene_hz=scene_hz)
     subscribers = [session.declare_subscriber(k, recorder.on_sample) for k in (keys or [ns.everything])]
     subscribers.append(session.liveliness().declare_subscriber(ns.everything, recorder.on_liveliness, history=True))
     log.info("recording %s to %s", ", ".join(keys or [ns.everything]), path)

@@ -28,7 +28,7 @@ def test_the_counts_add_up_with_the_foxglove_channels(tmp_path):
         recorder.write(e.topic, e.data, e.log_time_ns)
     summary = recorder.finish()
     states = sum(1 for e in fed if e.schema == "shoal.SwarmState")
-    assert summary["received"] == len(fed) and summary["drawn"] >= states > 0
+    assert summary["received"] == len(fed) and 0 < summary["drawn"] < states  # scenes at most SCENE_HZ of log time
     assert summary["messages"] == summary["received"] + summary["drawn"] == sum(summary["by_key"].values())
     with open(path, "rb") as f:
         stats = make_reader(f).get_summary().statistics

@@ -17,6 +17,7 @@ from replay.play import NOT_REPLAYED
 from replay.recorder import Recorder
 from replay.recording import read_recording
 from simhub.config import ModelConfig, TaskConfig
+from simhub.errors import ShoalError
 from simhub.wire.messages import MESSAGE_TYPES
 
 GOLDEN = Path(__file__).parent / "golden" / "lockstep_4fish_default.mcap"
@@ -26,7 +27,7 @@ GOLDEN = Path(__file__).parent / "golden" / "lockstep_4fish_default.mcap"
 def recorded(tmp_path_factory) -> Path:
     """The golden 4-fish run's shoal messages recorded again by today's Recorder."""
     path = tmp_path_factory.mktemp("scene") / "run.mcap"
-    recorder = Recorder(path, {"policy": "default"})
+    recorder = Recorder(path, {"policy": "default"}, scene_hz=0)  # every state drawn, to check each one
     for e in read_recording(GOLDEN).entries:
         if e.schema in MESSAGE_TYPES:
             recorder.write(e.topic, e.data, e.log_time_ns)
@@ -152,3 +153,30 @@ def test_a_malformed_state_is_recorded_raw_and_gets_no_drawing(tmp_path):
     assert counts["received"] == 2 and counts["by_key"]["shoal/swarm/state"] == 2
     assert counts["by_key"][SCENE_TOPIC] == counts["drawn"] - counts["by_key"].get("/tf", 0) == 1  # the good one
     assert len(_foxglove_messages(tmp_path / "bad.mcap")[SCENE_TOPIC]) == 1
+
+
+@pytest.mark.parametrize("scene_hz", [30.0, 5.0])
+def test_states_are_drawn_at_most_scene_hz_a_second_of_log_time_and_all_recorded_raw(tmp_path, scene_hz):
+    states = _states()
+    path = tmp_path / f"hz{scene_hz}.mcap"
+    recorder = Recorder(path, scene_hz=scene_hz)
+    step_ns = 4_000_000  # 250 states a second, as a fast lockstep run
+    for k, state in enumerate(states):
+        recorder.write("shoal/swarm/state", json.dumps(state).encode(), 10**9 + k * step_ns)
+    counts = recorder.finish()
+    assert counts["by_key"]["shoal/swarm/state"] == len(states)
+    period_ns = 1e9 / scene_hz
+    with open(path, "rb") as f:
+        drawn = [m.log_time for _, c, m in make_reader(f).iter_messages() if c.topic == SCENE_TOPIC]
+    every = math.ceil(period_ns / step_ns)  # one state in `every` is drawn
+    assert len(drawn) == math.ceil(len(states) / every) < len(states)
+    assert drawn[0] == 10**9 and min(b - a for a, b in zip(drawn, drawn[1:], strict=False)) >= period_ns
+
+
+def test_a_bad_scene_rate_is_a_one_line_error(tmp_path):
+    from replay.recorder import check_scene_hz
+
+    with pytest.raises(ShoalError, match="--scene-hz must be a number >= 0 \\(0: draw every state\\), got -1"):
+        Recorder(tmp_path / "x.mcap", scene_hz=-1)
+    with pytest.raises(ShoalError, match="got nan"):
+        check_scene_hz(float("nan"))

@@ -160,6 +160,9 @@ def add_parsers(sub) -> None:
     record.add_argument("--flush-s", type=float, help="close a chunk at least this often, s: at most this much is "
                         "lost if the recorder is killed; each chunk keeps a ~0.5 KB index in memory until the file "
                         "ends (default: replay.recorder.FLUSH_S, 1 s)")  # fmt: skip
+    record.add_argument("--scene-hz", type=float, help="draw swarm states as the Foxglove scene at most this often "
+                        "per second of log time; every state is recorded raw either way (default: "
+                        "replay.recorder.SCENE_HZ, 30; 0: every state)")  # fmt: skip
     connect_options(record)
     record.set_defaults(func=cmd_record)
 
@@ -338,18 +341,19 @@ SESSION_CLOSE_S = 0.8
 
 def cmd_record(args: argparse.Namespace) -> int:
     """Record every message of the swarm to MCAP until stopped."""
-    from replay.recorder import FLUSH_S, check_flush_s, limit_malloc_arenas, run_recorder
+    from replay.recorder import FLUSH_S, SCENE_HZ, check_flush_s, check_scene_hz, limit_malloc_arenas, run_recorder
     from shoal.process import stop_event
     from simhub.wire.session import client_session
 
     flush_s = check_flush_s(FLUSH_S if args.flush_s is None else args.flush_s)
+    scene_hz = check_scene_hz(SCENE_HZ if args.scene_hz is None else args.scene_hz)
     log_setup()
     limit_malloc_arenas()  # before the session's threads start
     stop = stop_event()
     meta = _meta(args.meta)
     session = client_session(args.connect, "shoal record", args.config)
     try:
-        summary = run_recorder(session, args.output, args.namespace, args.keys, meta, stop, flush_s)
+        summary = run_recorder(session, args.output, args.namespace, args.keys, meta, stop, flush_s, scene_hz)
     finally:
         closed = threading.Thread(target=session.close, daemon=True)
         closed.start()
