@@ -114,6 +114,10 @@ class TaskConfig:
     """Reward computed from the observation ('observed', as the paper) or from true poses."""
     tracking_weight: float = 1.0
     """w in r_i = -w |d_i| - sum_j |d_ij - d_hat_ij| (the paper: 1; simhub.observation.reward says why to raise it)."""
+    proximity_weight: float = 0.0
+    """c of the crowding term r_i -= c sum_j max(0, min(proximity_cm, d_hat_ij) - d_ij) (0: the paper's reward)."""
+    proximity_cm: float = 14.0
+    """Neighbours closer than this (and than their target distance d_hat_ij) cost the crowding term, cm."""
     episode_steps: int = 300
     """Steps per training episode."""
     radius_range_cm: tuple[float, float] = (60.0, 90.0)
@@ -158,6 +162,8 @@ class TaskConfig:
         require_choice("slot_sampling", self.slot_sampling, SLOT_SAMPLING)
         require_positive("min_arc_rad", self.min_arc_rad)
         require_positive("tracking_weight", self.tracking_weight)
+        require_non_negative("proximity_weight", self.proximity_weight)
+        require_positive("proximity_cm", self.proximity_cm)
         for name in ("pair_arcs_fraction", "wide_start_fraction", "bunched_start_fraction", "unordered_start_fraction"):
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:

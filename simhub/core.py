@@ -372,7 +372,8 @@ class Pool:
         planes = self._observe(poses, (drawn, row + 1) if row + 1 < len(drawn.rows) else None)
         if self.task.reward_from == "true":
             planes = self.observer.observe_planes(poses)[0]
-        r = reward_of_planes(planes, self.task.tracking_weight)
+        task = self.task
+        r = reward_of_planes(planes, task.tracking_weight, task.proximity_weight, task.proximity_cm)
         return StepResult(self.obs, r, self.step_count >= self.task.episode_steps)
 
     def _checked_actions(self, actions) -> tuple[np.ndarray, bool]:

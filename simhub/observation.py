@@ -292,7 +292,18 @@ def reward(obs: np.ndarray, tracking_weight: float = 1.0) -> np.ndarray:
     return reward_of_planes(np.moveaxis(np.asarray(obs), -1, 0), tracking_weight)
 
 
-def reward_of_planes(planes: np.ndarray, tracking_weight: float = 1.0) -> np.ndarray:
-    """`reward` from observations as planes (11, ...), as `FormationObserver.observe_planes` gives them."""
+def reward_of_planes(
+    planes: np.ndarray, tracking_weight: float = 1.0, proximity_weight: float = 0.0, proximity_cm: float = 14.0
+) -> np.ndarray:
+    """`reward` from observations as planes (11, ...), as `FormationObserver.observe_planes` gives them.
+
+    proximity_weight > 0 adds the crowding term -c sum_j max(0, min(proximity_cm, d_hat_ij) - d_ij): a
+    neighbour closer than both its target distance and proximity_cm costs more than one as far beyond it
+    (simhub.TaskConfig; the paper's reward is c = 0).
+    """
     gaps = np.abs(planes[3:5] - planes[9:11])
-    return -tracking_weight * np.abs(planes[2]) - gaps[0] - gaps[1]
+    r = -tracking_weight * np.abs(planes[2]) - gaps[0] - gaps[1]
+    if proximity_weight:
+        crowding = np.minimum(planes[9:11], proximity_cm) - planes[3:5]
+        r -= proximity_weight * np.maximum(crowding, 0.0).sum(axis=0)
+    return r

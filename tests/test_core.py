@@ -128,6 +128,31 @@ def test_reward_is_the_papers_formula_on_the_observation():
     assert reward(obs) == -3.0 - 5.0 - 10.0
 
 
+def test_the_crowding_term_charges_only_a_neighbour_closer_than_both_thresholds():
+    from simhub.observation import reward_of_planes
+
+    obs = np.zeros(11)
+    obs[2], obs[3], obs[4], obs[9], obs[10] = 0.0, 8.0, 30.0, 18.0, 12.0
+    paper = reward_of_planes(obs, 1.0)
+    assert paper == -10.0 - 18.0
+    # j is 8 cm away: under min(14, 18) by 6; k is 30 cm away: not crowding although its target is 12
+    assert reward_of_planes(obs, 1.0, proximity_weight=4.0, proximity_cm=14.0) == paper - 4.0 * 6.0
+    obs[3] = 11.0  # under 14 but its target 10.5 is closer still: the formation asks for it, no charge
+    obs[9] = 10.5
+    assert reward_of_planes(obs, 1.0, 4.0, 14.0) == reward_of_planes(obs, 1.0)
+
+
+def test_the_pool_pays_the_crowding_term_its_task_names():
+    formation = Formation.make(3, 80.0)
+    rewards = []
+    for weight in (0.0, 5.0):
+        pool = Pool(3, seed=0, formation=formation, task=TaskConfig(proximity_weight=weight, reward_from="true"))
+        pool.reset()
+        pool.set_poses(np.array([[[150.0, 20.0], [156.0, 20.0], [150.0, 180.0]]]), np.zeros((1, 3)))
+        rewards.append(pool.step(np.zeros((1, 3), np.int64)).reward)
+    assert (rewards[1][0, :2] < rewards[0][0, :2] - 1.0).all()  # the two close fish pay
+    assert rewards[1][0, 2] == rewards[0][0, 2]  # the far one does not
+
 def test_a_new_formation_takes_effect_at_once():
     pool = Pool(3, seed=0, formation=Formation.make(3, 80.0))
     pool.reset()
@@ -181,6 +206,8 @@ def test_bad_model_and_task_parameters_are_refused():
         TaskConfig(perceptual_radius_cm=-1)
     with pytest.raises(ShoalError, match="direction must be one of ccw, cw, got 'up'"):
         TaskConfig(direction="up")
+    with pytest.raises(ShoalError, match="proximity_weight must be a finite number >= 0, got -2"):
+        TaskConfig(proximity_weight=-2)
 
 
 def test_step_before_reset_is_refused():

@@ -4,8 +4,9 @@ Every `select_every` rounds the trainer exports the greedy policy and runs it (n
 would) on `SELECTION_CASES` from `select_seed` on: seeds kept apart from every seed a result is
 reported on. Its steady-window err_t and err_f go into train.csv and curve.png, and the lowest
 score picks the checkpoint that is exported. The score is the sum over cases of mean steady err_t
-+ err_f (cm^2) plus LOST_PENALTY_CM2 for every episode with a lost fish: a fish whose steady mean
-squared distance to the circle exceeds simhub.metrics.LOST_CM2.
++ err_f (cm^2) plus LOST_PENALTY_CM2 for every episode with a lost fish (a fish whose steady mean
+squared distance to the circle exceeds simhub.metrics.LOST_CM2) plus COLLISION_PENALTY_CM2 for each
+steady near-collision onset per episode.
 """
 
 from __future__ import annotations
@@ -24,13 +25,15 @@ SELECTION_CASES = tuple((n_fish, radius_cm, slots) for _, n_fish, radius_cm, slo
 SELECTION_EPISODES = 6
 SELECTION_STEPS = 1000
 LOST_PENALTY_CM2 = 100.0
+COLLISION_PENALTY_CM2 = 2.0
 
 
 @dataclass(frozen=True)
 class GreedyEvaluation:
-    """One evaluation: per case (mean steady err_t, mean steady err_f, episodes with a lost fish), and its score."""
+    """One evaluation: per case (mean steady err_t, mean steady err_f, episodes with a lost fish, steady
+    near-collision onsets), and its score."""
 
-    cases: dict[str, tuple[float, float, int]]
+    cases: dict[str, tuple[float, float, int, int]]
     score: float
 
     @property
@@ -48,14 +51,19 @@ class GreedyEvaluation:
         """Episodes with a lost fish, over all cases."""
         return sum(c[2] for c in self.cases.values())
 
+    @property
+    def collisions(self) -> int:
+        """Steady near-collision onsets, over all cases."""
+        return sum(c[3] for c in self.cases.values())
+
     def row(self) -> dict:
         """Its columns in train.csv."""
         out = {"eval_score": round(self.score, 3), "eval_err_t": round(self.err_t, 4),
-               "eval_err_f": round(self.err_f, 4), "eval_lost": self.lost}  # fmt: skip
-        for name, (t, f, lost) in self.cases.items():
-            out.update(
-                {f"eval_{name}_err_t": round(t, 4), f"eval_{name}_err_f": round(f, 4), f"eval_{name}_lost": lost}
-            )
+               "eval_err_f": round(self.err_f, 4), "eval_lost": self.lost,
+               "eval_collisions": self.collisions}  # fmt: skip
+        for name, (t, f, lost, collisions) in self.cases.items():
+            out.update({f"eval_{name}_err_t": round(t, 4), f"eval_{name}_err_f": round(f, 4),
+                        f"eval_{name}_lost": lost, f"eval_{name}_collisions": collisions})  # fmt: skip
         return out
 
 
@@ -71,8 +79,9 @@ def evaluate_policy(
     for n_fish, radius_cm, slots in SELECTION_CASES:
         steady = evaluate(policy, "", [n_fish], radius_cm, episodes, seed, steps, model=model, slots=slots)[1]
         err_t, err_f, lost = steady["err_t"], steady["err_f"], steady["lost_fish_episodes"]
-        cases[f"{n_fish}f" if slots == "equal" else f"{n_fish}f_{slots}"] = (err_t, err_f, lost)
-        score += err_t + err_f + LOST_PENALTY_CM2 * lost
+        collisions = steady["collisions"]
+        cases[f"{n_fish}f" if slots == "equal" else f"{n_fish}f_{slots}"] = (err_t, err_f, lost, collisions)
+        score += err_t + err_f + LOST_PENALTY_CM2 * lost + COLLISION_PENALTY_CM2 * collisions / episodes
     return GreedyEvaluation(cases, score)
 
 

@@ -62,6 +62,10 @@ class TrainSettings:
     """Reward from true poses ('true': the simulator knows them) or the fish's observation ('observed', the paper)."""
     tracking_weight: float = 8.0
     """w of the circle-distance term of the reward, r_i = -w |d_i| - sum |gap| (the paper: 1; docs/learning.md)."""
+    proximity_weight: float = 0.0
+    """c of the crowding term: a neighbour closer than min(proximity_cm, d_hat_ij) costs c per cm more (0: off)."""
+    proximity_cm: float = 14.0
+    """Distance under which a neighbour costs the crowding term, cm (near-collisions are counted under 10)."""
     stream_rule: str = "mean"
     """How fish use the per-agent streams in the exported policy: 'mean' of the streams or 'mod' (i mod 3)."""
     select_every: int = 24
@@ -121,6 +125,8 @@ class TrainSettings:
             slot_sampling=self.slot_sampling,
             reward_from=self.reward_from,
             tracking_weight=self.tracking_weight,
+            proximity_weight=self.proximity_weight,
+            proximity_cm=self.proximity_cm,
             episode_steps=self.episode_steps,
             min_arc_rad=math.radians(self.min_arc_deg),
             pair_arcs_fraction=self.pair_arcs_fraction,
