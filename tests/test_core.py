@@ -153,6 +153,7 @@ def test_the_pool_pays_the_crowding_term_its_task_names():
     assert (rewards[1][0, :2] < rewards[0][0, :2] - 1.0).all()  # the two close fish pay
     assert rewards[1][0, 2] == rewards[0][0, 2]  # the far one does not
 
+
 def test_a_new_formation_takes_effect_at_once():
     pool = Pool(3, seed=0, formation=Formation.make(3, 80.0))
     pool.reset()
