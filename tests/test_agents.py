@@ -179,6 +179,12 @@ def test_a_run_with_evaluations_logs_them_and_exports_the_best(tmp_path):
     assert all(float(r["eval_err_t"]) > 0 and "eval_30f_err_f" in r for r in evaluated)
     best = min(evaluated, key=lambda r: float(r["eval_score"]))
     assert result.exported_episodes == int(best["episode"])
+    for r in evaluated:  # the score: errors, lost fish and near-collisions per episode, each case
+        cases = [k[len("eval_") : -len("_err_t")] for k in r if k.endswith("_err_t") and k != "eval_err_t"]
+        expected = sum(float(r[f"eval_{c}_err_t"]) + float(r[f"eval_{c}_err_f"]) + 100.0 * int(r[f"eval_{c}_lost"])
+                       + 2.0 * int(r[f"eval_{c}_collisions"]) for c in cases)  # fmt: skip
+        assert float(r["eval_score"]) == pytest.approx(expected, abs=0.01 * len(cases))
+        assert int(r["eval_collisions"]) == sum(int(r[f"eval_{c}_collisions"]) for c in cases)
     saved = json.loads((tmp_path / "settings.json").read_text())
     assert saved["classical"]["err_t"] > 0  # the classical controller on the same seeds, the figure's reference
     with np.load(result.policy_path) as data:
@@ -248,3 +254,8 @@ def test_mixed_fish_rounds_alternate_between_the_two_counts_and_fill_a_buffer_ea
     assert trainer.buffers[5].sample(8).features.shape[1:] == (5, N_FEATURES)
     with pytest.raises(ShoalError, match=r"mixed_fish: number of fish must be an integer >= 2, got 1"):
         TrainSettings(mixed_fish=1)
+    # the recipe mixes 3- and 5-fish rounds; MADDPG's critic sees exactly n_fish, so it does not, and says so
+    assert TrainSettings().mixed_fish == 5 and TrainSettings(algo="vdn").mixed_fish == 5
+    assert TrainSettings(algo="maddpg").mixed_fish == 0 and TrainSettings(mixed_fish=0).mixed_fish == 0
+    with pytest.raises(ShoalError, match=r"mixed_fish=5: maddpg's critic sees exactly n_fish fish; give mixed_fish=0"):
+        TrainSettings(algo="maddpg", mixed_fish=5)

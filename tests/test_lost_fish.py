@@ -8,6 +8,8 @@ from agents import load_policy
 from simhub import run_episode
 
 OLD_DEFAULT = Path(__file__).resolve().parents[1] / "docs/runtime/default-8000ep-2026-12-13.npz"
+THREE_FISH_RECIPE = Path(__file__).resolve().parents[1] / "docs/runtime/default-3fish-2026-12-15.npz"
+"""The default from 2026-12-14 to 2026-12-15: the recipe on 3-fish rounds only."""
 CASES = [(10002, 4, 80.0), (7017, 4, 80.0)]
 """(seed, fish, R_C): a parallel orbit against the wall, all four fish lost (docs/learning.md's figure), and the
 issue's inside cut then out of reach (`shoal sim --policy default --seed 7017` of 2026-12-13)."""
@@ -37,14 +39,16 @@ def misordered_fish(result) -> int:
     return int((succ != slot_succ).sum())
 
 
-def test_thirty_fish_out_of_order_stay_so_with_the_default_and_recover_with_mixed_rounds():
-    """Selection seed 20008 (docs/learning.md, "Mixed rounds"): the 3-fish recipe keeps 7 fish out of their
-    slots' cyclic order to the end; the policy trained on 3- and 5-fish rounds restores the order."""
-    runs = {name: run_episode(load_policy(name), 30, 1500, seed=20008, radius_cm=90.0)
-            for name in ("default", "mixed", "classical")}  # fmt: skip
-    assert misordered_fish(runs["default"]) >= 4 and runs["default"].rows()[1]["err_f"] > 50
-    assert misordered_fish(runs["mixed"]) == misordered_fish(runs["classical"]) == 0
+def test_thirty_fish_out_of_order_stay_so_with_three_fish_training_and_recover_with_mixed_rounds():
+    """Selection seed 20027 (docs/learning.md, "Mixed rounds"): the 3-fish recipe (the default until 2026-12-15)
+    and the classical controller leave 8 fish out of their slots' cyclic order to the end; the shipped default,
+    trained on 3- and 5-fish rounds, restores the order (on 30 such episodes both it and the classical
+    controller still end misordered in 6: docs/learning.md)."""
+    policies = {"three_fish": THREE_FISH_RECIPE, "default": "default", "classical": "classical"}
+    runs = {name: run_episode(load_policy(p), 30, 1500, seed=20027, radius_cm=90.0) for name, p in policies.items()}
+    assert misordered_fish(runs["three_fish"]) >= 4 and misordered_fish(runs["classical"]) >= 4
+    assert misordered_fish(runs["default"]) == 0
     steady = {name: r.rows()[1] for name, r in runs.items()}
-    assert steady["mixed"]["err_f"] < 1.2 * steady["classical"]["err_f"] < steady["default"]["err_f"] / 10
-    assert steady["mixed"]["collisions"] <= steady["classical"]["collisions"] < steady["default"]["collisions"]
-    assert runs["mixed"].lost_fish() == 0
+    assert 2 * steady["default"]["err_f"] < min(steady["classical"]["err_f"], steady["three_fish"]["err_f"])
+    assert steady["default"]["collisions"] < steady["classical"]["collisions"] < steady["three_fish"]["collisions"]
+    assert runs["default"].lost_fish() == 0

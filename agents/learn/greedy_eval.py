@@ -5,8 +5,8 @@ would) on `SELECTION_CASES` from `select_seed` on: seeds kept apart from every s
 reported on. Its steady-window err_t and err_f go into train.csv and curve.png, and the lowest
 score picks the checkpoint that is exported. The score is the sum over cases of mean steady err_t
 + err_f (cm^2) plus LOST_PENALTY_CM2 for every episode with a lost fish (a fish whose steady mean
-squared distance to the circle exceeds simhub.metrics.LOST_CM2) plus COLLISION_PENALTY_CM2 for each
-steady near-collision onset per episode.
+squared distance to the circle exceeds simhub.metrics.LOST_CM2) plus `collision_cm2` (TrainSettings.
+select_collision_cm2) for each steady near-collision onset per episode.
 """
 
 from __future__ import annotations
@@ -25,7 +25,6 @@ SELECTION_CASES = tuple((n_fish, radius_cm, slots) for _, n_fish, radius_cm, slo
 SELECTION_EPISODES = 6
 SELECTION_STEPS = 1000
 LOST_PENALTY_CM2 = 100.0
-COLLISION_PENALTY_CM2 = 2.0
 
 
 @dataclass(frozen=True)
@@ -73,6 +72,7 @@ def evaluate_policy(
     model: ModelConfig | None = None,
     episodes: int = SELECTION_EPISODES,
     steps: int = SELECTION_STEPS,
+    collision_cm2: float = 0.0,
 ) -> GreedyEvaluation:
     """`policy` on the selection cases, episodes seeded seed, seed + 1, ..."""
     cases, score = {}, 0.0
@@ -81,7 +81,7 @@ def evaluate_policy(
         err_t, err_f, lost = steady["err_t"], steady["err_f"], steady["lost_fish_episodes"]
         collisions = steady["collisions"]
         cases[f"{n_fish}f" if slots == "equal" else f"{n_fish}f_{slots}"] = (err_t, err_f, lost, collisions)
-        score += err_t + err_f + LOST_PENALTY_CM2 * lost + COLLISION_PENALTY_CM2 * collisions / episodes
+        score += err_t + err_f + LOST_PENALTY_CM2 * lost + collision_cm2 * collisions / episodes
     return GreedyEvaluation(cases, score)
 
 
@@ -89,4 +89,7 @@ def evaluate_weights(weights: PolicyWeights, settings, model: ModelConfig | None
     """An exported network, run with numpy as the robot runs it, on the selection cases of TrainSettings `settings`."""
     meta = {"stream_rule": settings.stream_rule, "obs_smoothing": settings.obs_smoothing}
     policy = NumpyPolicy(weights, meta)
-    return evaluate_policy(policy, settings.select_seed, model, settings.select_episodes, settings.select_steps)
+    return evaluate_policy(
+        policy, settings.select_seed, model, settings.select_episodes, settings.select_steps,
+        settings.select_collision_cm2,
+    )  # fmt: skip

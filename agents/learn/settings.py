@@ -12,6 +12,10 @@ from simhub.errors import ShoalError, require_choice, require_non_negative, requ
 from simhub.formation import DEFAULT_RADIUS_CM, validate_n_fish
 
 STREAM_RULE_NAMES = tuple(STREAM_RULES)
+MIXED_FISH = 5
+"""The recipe's second pool size: 3- and 5-fish rounds in turn (docs/learning.md, "Mixed rounds")."""
+WHOLE_TEAM_ALGORITHMS = ("maddpg",)
+"""Algorithms with a network over all n_fish at once (MADDPG's centralised critic): no mixed rounds."""
 
 
 @dataclass(frozen=True)
@@ -22,9 +26,10 @@ class TrainSettings:
     """Algorithm name (agents.learn.ALGORITHM_NAMES)."""
     n_fish: int = 3
     """Agents trained together (the paper: 3)."""
-    mixed_fish: int = 0
-    """0: every episode has n_fish fish. Else rounds alternate between n_fish and this many fish; a pool of another
-    count than the streams runs every fish through every stream, averaged (the 'mean' stream rule)."""
+    mixed_fish: int | None = None
+    """Rounds alternate between n_fish and this many fish; a pool of another count than the streams runs every fish
+    through every stream, averaged (the 'mean' stream rule). 0: every episode has n_fish fish. None: MIXED_FISH for
+    the algorithms whose networks see one fish at a time, 0 for maddpg (its critic sees exactly n_fish)."""
     episodes: int = 24_000
     """Training episodes of 300 steps, 64 at a time (the paper: 1500; exploration decays over the first sixth)."""
     time_budget_s: float = 900.0
@@ -70,6 +75,8 @@ class TrainSettings:
     """How fish use the per-agent streams in the exported policy: 'mean' of the streams or 'mod' (i mod 3)."""
     select_every: int = 24
     """Rounds of n_envs episodes between greedy evaluations on the selection seeds; the best is exported."""
+    select_collision_cm2: float = 2.0
+    """What each steady near-collision onset per episode adds to an evaluation's score, cm^2 (0: errors only)."""
     select_seed: int = 30_000
     """First seed of those evaluations: kept apart from every seed a result is reported on."""
     select_episodes: int = 12
@@ -88,6 +95,15 @@ class TrainSettings:
         require_choice("algo", self.algo, ALGORITHM_NAMES)
         require_choice("stream_rule", self.stream_rule, STREAM_RULE_NAMES)
         validate_n_fish(self.n_fish)
+        if self.mixed_fish is None:
+            default = 0 if self.algo in WHOLE_TEAM_ALGORITHMS else MIXED_FISH
+            object.__setattr__(self, "mixed_fish", default)
+        if isinstance(self.mixed_fish, bool) or int(self.mixed_fish) != self.mixed_fish:
+            raise ShoalError(f"mixed_fish must be an integer (0: n_fish fish every episode), got {self.mixed_fish!r}")
+        if self.mixed_fish and self.algo in WHOLE_TEAM_ALGORITHMS:
+            raise ShoalError(
+                f"mixed_fish={self.mixed_fish}: {self.algo}'s critic sees exactly n_fish fish; give mixed_fish=0"
+            )
         if self.mixed_fish:
             try:
                 validate_n_fish(self.mixed_fish)
@@ -107,6 +123,7 @@ class TrainSettings:
             if isinstance(value, bool) or int(value) != value or value < 0:
                 raise ShoalError(f"{name} must be an integer >= 0, got {value!r}")
         require_non_negative("time_budget_s", self.time_budget_s)
+        require_non_negative("select_collision_cm2", self.select_collision_cm2)
         require_positive("wide_offset_cm", self.wide_offset_cm)
         self.task()
         ObservationFilter(self.obs_smoothing)

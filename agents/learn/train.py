@@ -219,6 +219,7 @@ class Trainer:
                 self.model,
                 settings.select_episodes,
                 settings.select_steps,
+                settings.select_collision_cm2,
             )
             self.reference = {"err_t": c.err_t, "err_f": c.err_f, "score": c.score}
         (self.out / "settings.json").write_text(
