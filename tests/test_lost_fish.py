@@ -42,8 +42,8 @@ def misordered_fish(result) -> int:
 def test_thirty_fish_out_of_order_stay_so_with_three_fish_training_and_recover_with_mixed_rounds():
     """Selection seed 20027 (docs/learning.md, "Mixed rounds"): the 3-fish recipe (the default until 2026-12-15)
     and the classical controller leave 8 fish out of their slots' cyclic order to the end; the shipped default,
-    trained on 3- and 5-fish rounds, restores the order (on 30 such episodes both it and the classical
-    controller still end misordered in 6: docs/learning.md)."""
+    trained on 3- and 5-fish rounds, restores the order (of 30 such episodes it still ends 6 misordered,
+    the classical controller 5: docs/learning.md)."""
     policies = {"three_fish": THREE_FISH_RECIPE, "default": "default", "classical": "classical"}
     runs = {name: run_episode(load_policy(p), 30, 1500, seed=20027, radius_cm=90.0) for name, p in policies.items()}
     assert misordered_fish(runs["three_fish"]) >= 4 and misordered_fish(runs["classical"]) >= 4
