@@ -391,10 +391,11 @@ def run(bed: Testbed, setting: Setting, run_settings: RunSettings, out: Path) ->
         if hub.popen.wait(rs.seconds + 90) != 0:
             raise RuntimeError(f"hub failed: {hub.lines[-8:]}")
     finally:
-        for p in reversed(procs):  # agents, hub, relay, router B, recorder (which finishes its file), router
-            p.stop()
+        exits = {p.name: p.stop() for p in reversed(procs)}  # agents, hub, relay, router B, recorder, router
         if bed.netem:
             bed.unimpair()
+    if exits.get("recorder") != 0:  # its file would be truncated: say why, with what it printed
+        raise RuntimeError(f"recorder exited {exits.get('recorder')}: {recorder.lines[-12:]}")
     summary = json.loads(summary_path.read_text())
     counts = [_stopped_counts(a) for a in agents]
     result = {

@@ -165,7 +165,8 @@ def test_a_bridge_certificate_hears_its_fish_and_speaks_only_its_telemetry(tls_r
         _until_delivered(lambda: fish.put("shoal/fish/1/action", action.encode()), heard,
                          lambda got: any(a.step == 3 for a in got), "fish 1's action at its bridge")  # fmt: skip
         # the operator's subscriptions (telemetry declared first) are in place too: a forgery would reach them
-        assert actions_at_operator.wait(lambda got: any(a.step == 3 for a in got))
+        _until_delivered(lambda: fish.put("shoal/fish/1/action", action.encode()), actions_at_operator,
+                         lambda got: any(a.step == 3 for a in got), "fish 1's action at the operator")  # fmt: skip
         forged = FishAction(fish=1, step=999, stamp=time.time(), action=0, cpg=cpg_parameters(0), source="policy")
         for _ in range(20):
             bridge.put("shoal/fish/1/action", forged.encode())  # a bridge may not steer its fish
