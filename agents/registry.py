@@ -16,7 +16,7 @@ POLICY_DIR = Path(__file__).parent / "policies"
 DEFAULT_POLICY = POLICY_DIR / "default.npz"
 """The shipped C2VDN policy (how it was made: agents/policies/README.md)."""
 MIXED_POLICY = POLICY_DIR / "mixed.npz"
-"""C2VDN trained on 3- and 5-fish rounds: better spacing from 4 to 30 fish (agents/policies/README.md)."""
+"""The first C2VDN run on 3- and 5-fish rounds, its checkpoint chosen without near-collisions (policies/README.md)."""
 POLICY_NAMES = ("classical", "default", "mixed", "explore")
 """Names `load_policy` resolves; anything else is read as a path to a policy file."""
 
@@ -24,7 +24,7 @@ POLICY_NAMES = ("classical", "default", "mixed", "explore")
 def load_policy(
     name_or_path: str | Path, perceptual_radius_cm: float = 40.0
 ) -> ClassicalController | ExploringController | NumpyPolicy:
-    """'classical', 'default' (the shipped C2VDN policy), 'mixed' (C2VDN trained on 3 and 5 fish), 'explore'
+    """'classical', 'default' (the shipped C2VDN policy), 'mixed' (the first run on 3- and 5-fish rounds), 'explore'
     (classical with held random actions, for recording motion data), or the path of a policy file (.npz)."""
     if name_or_path == "classical":
         return ClassicalController(perceptual_radius_cm=perceptual_radius_cm)

@@ -61,7 +61,7 @@ def dynamics_arg(text: str) -> str:
 
 
 POLICY_HELP = (
-    "default (shipped C2VDN), mixed (C2VDN trained on 3 and 5 fish: better spacing at 4-30 fish), classical, "
+    "default (shipped C2VDN), mixed (the first C2VDN run on 3- and 5-fish rounds, kept for its figures), classical, "
     "explore (for recording motion data) or a policy file"
 )
 SLOTS_HELP = "formation: equal (default), equilateral, isosceles_right, right_30_60, or slot angles in degrees"

@@ -374,7 +374,7 @@ class Pool:
             planes = self.observer.observe_planes(poses)[0]
         task = self.task
         r = reward_of_planes(planes, task.tracking_weight, task.proximity_weight, task.proximity_cm)
-        return StepResult(self.obs, r, self.step_count >= self.task.episode_steps)
+        return StepResult(self.obs, r, self.step_count >= task.episode_steps)
 
     def _checked_actions(self, actions) -> tuple[np.ndarray, bool]:
         """(B, N) int64 action indices, and whether any is STOP; ShoalError on anything else."""

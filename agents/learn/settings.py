@@ -98,8 +98,6 @@ class TrainSettings:
         if self.mixed_fish is None:
             default = 0 if self.algo in WHOLE_TEAM_ALGORITHMS else MIXED_FISH
             object.__setattr__(self, "mixed_fish", default)
-        if isinstance(self.mixed_fish, bool) or int(self.mixed_fish) != self.mixed_fish:
-            raise ShoalError(f"mixed_fish must be an integer (0: n_fish fish every episode), got {self.mixed_fish!r}")
         if self.mixed_fish and self.algo in WHOLE_TEAM_ALGORITHMS:
             raise ShoalError(
                 f"mixed_fish={self.mixed_fish}: {self.algo}'s critic sees exactly n_fish fish; give mixed_fish=0"
