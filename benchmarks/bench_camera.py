@@ -13,7 +13,8 @@
     detection, with the JPEG decode of the same frame as the baseline measured beside it.
 (2) The loop: the same simulated pool stepped in one process with the agents' own controller
     (agents.controller.FishController, one per fish), observations either direct (the hub's,
-    with e_O) or from frames -> detector -> tracker (tracker.node.TrackerNode); for reference
+    with e_O) or from frames -> detector -> tracker (tracker.node.TrackerNode, its observation dither on as
+    by default); for reference
     also the hub's simulated detections -> tracker (docs/tracker.md's Table III path). The
     steady-window err_t and err_f, mean over seeds; ratios to direct.
 """
@@ -49,11 +50,13 @@ from simhub.wire.messages import CameraFrame, FishObservation  # noqa: E402
 from tracker.camera.calibration import fit_calibration  # noqa: E402
 from tracker.camera.detect import Detector  # noqa: E402
 from tracker.camera.node import CameraNode, decode_image  # noqa: E402
+from tracker.config import TrackerConfig  # noqa: E402
 from tracker.node import TrackerNode  # noqa: E402
 
 SOURCES = ("direct", "true", "detections", "camera")
 """Observations: the hub's (with e_O), perfect ones, the simulated detections' through the tracker, the frames'.
-'camera_eo' (a diagnostic, 3 fish only): the frames' detections with the paper's e_O added to each."""
+'camera_eo' (a diagnostic, 3 fish only): the frames' detections with the paper's e_O added to each.
+'camera_nodither' (a diagnostic, 3 fish only): the frames' loop with the tracker's observation dither off."""
 MATCH_CM = 10.0
 """A detection within this distance of a true fish is that fish's (Hungarian matching)."""
 
@@ -71,7 +74,8 @@ class Loop:
         self.sim.set_members(list(range(n)))
         self.controllers = {f: FishController(f, load_policy(policy)) for f in range(n)}
         if source != "direct":
-            self.tracker = TrackerNode()
+            dither = {"observation_dither_cm": 0.0} if source == "camera_nodither" else {}
+            self.tracker = TrackerNode(TrackerConfig(**dither))
             self.tracker.formation = self.sim.formation_spec
             self.tracker.start(self.sim.start_poses(0.0))
         if source.startswith("camera"):
@@ -228,7 +232,8 @@ def main() -> None:
     results["detection"] = detection(300 if args.quick else 1500)
     tqdm.write(json.dumps(results["detection"]))
     seeds, steps = ([0, 1], 300) if args.quick else ([0, 1, 2, 3, 4], 1500)
-    results["loop_3_fish"] = full_loop(seeds, steps, 3, 70.0, "equilateral", args.policy, ("camera_eo",))
+    diagnostics = ("camera_eo", "camera_nodither")
+    results["loop_3_fish"] = full_loop(seeds, steps, 3, 70.0, "equilateral", args.policy, diagnostics)
     tqdm.write(json.dumps(results["loop_3_fish"]))
     results["loop_3_fish_classical"] = full_loop(seeds, steps, 3, 70.0, "equilateral", "classical")
     tqdm.write(json.dumps(results["loop_3_fish_classical"]))

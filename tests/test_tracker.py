@@ -91,10 +91,41 @@ def test_the_tracker_observes_with_the_simulators_own_observation_code():
              for (x, y), h in zip(pool.xy_cm[0].tolist(), pool.heading_rad[0].tolist(), strict=True)]  # fmt: skip
     _, observations = node.on_frame(CameraFrame(0, 0.0, exact))
     poses = node.tracker.poses()
-    xy = np.array([p.xy_cm for p in poses])[None]
+    xy = node.dithered(np.array([p.xy_cm for p in poses]), 0)[None]
     heading = np.array([p.heading_rad for p in poses])[None]
     values, _ = pool.observe_poses(xy, heading)
     assert [o.values for o in observations] == values[0].tolist()
+
+
+def precise_camera_loop(dither_cm: float, steps: int = 1500, seed: int = 0) -> float:
+    """The classical controller swims 3 fish on R_C = 80 cm, observed through the tracker from exact detections (a
+    camera far better than e_O); its steady mean squared distance to the circle, cm^2."""
+    pool = Pool(3, formation=Formation.make(3, 80.0), seed=seed)
+    pool.reset()
+    node = TrackerNode(TrackerConfig(observation_dither_cm=dither_cm))
+    node.formation = node.formation.__class__(0.0, list(pool.centre_cm[0]), 80.0, None, "equal")
+    node.start(StartPoses(0, 0.0, [0, 1, 2], pool.xy_cm[0].tolist(), pool.heading_rad[0].tolist()))
+    controller, squared = ClassicalController(), []
+    for k in range(steps):
+        exact = [{"x_cm": x, "y_cm": y, "heading_rad": h, "confidence": 1.0}
+                 for (x, y), h in zip(pool.xy_cm[0].tolist(), pool.heading_rad[0].tolist(), strict=True)]  # fmt: skip
+        observations = node.on_frame(CameraFrame(k, k / 25, exact))[1]
+        pool.step(controller.act(np.array([o.values for o in observations]))[None])
+        if k >= steps // 2:
+            squared.append((np.hypot(*(pool.xy_cm[0] - pool.centre_cm[0]).T) - 80.0) ** 2)
+    return float(np.mean(squared))
+
+
+def test_the_dither_gives_a_precise_camera_the_noise_the_controllers_were_made_for():
+    """On exact positions the controllers' discrete turns settle on biased orbits (docs/tracker.md, "Dither")."""
+    with_dither, without = precise_camera_loop(4.0), precise_camera_loop(0.0)
+    assert with_dither < 0.8 * without  # 5.2 against 8.4 cm^2 here; the shipped policy 2.6 against 7.8 (the bench)
+    node = TrackerNode()
+    xy = np.array([[100.0, 100.0], [150.0, 120.0]])
+    np.testing.assert_array_equal(node.dithered(xy, 7), node.dithered(xy, 7))  # a replay observes the same
+    offsets = np.concatenate([np.hypot(*(node.dithered(xy, k) - xy).T) for k in range(500)])
+    assert abs(offsets.mean() - 4.0) < 0.1 and 0.4 < offsets.std() < 0.6  # e_O's magnitude, N(4, 0.5) cm
+    np.testing.assert_array_equal(TrackerNode(TrackerConfig(observation_dither_cm=0.0)).dithered(xy, 7), xy)
 
 
 def test_bad_detections_are_dropped_and_counted(tmp_path):

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from simhub.actions import STEP_HZ
+from simhub.errors import require_non_negative
 
 
 @dataclass(frozen=True)
@@ -29,7 +30,17 @@ class TrackerConfig:
     """Speeds are held in [0, this]: Table I's fastest action moves 1.67 cm a step (42 cm/s)."""
     max_turn_rad_s: float = 2.0
     """Turn rates are held in [-this, this]: Table I's sharpest turn is 0.048 rad a step (1.2 rad/s)."""
+    observation_dither_cm: float = 4.0
+    """Mean magnitude of the dither added to each filtered position before the observation is computed, cm, in a
+    uniform direction (e_O's: N(4, 0.5) cm). The controllers were tuned and trained under e_O and choose among
+    discrete turns; on exact positions they settle on biased orbits (docs/tracker.md, "Dither"). 0: none."""
+    observation_dither_std_cm: float = 0.5
+    """Standard deviation of that magnitude, cm."""
     coast_limit: int = 25
     """Frames without a detection after which a fish is reported lost (25 = 1 s)."""
     max_position_var_cm2: float = 1e4
     """Cap on a coasting track's position variance (a lost fish is somewhere in the pool)."""
+
+    def __post_init__(self) -> None:
+        require_non_negative("observation_dither_cm", self.observation_dither_cm)
+        require_non_negative("observation_dither_std_cm", self.observation_dither_std_cm)

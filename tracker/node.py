@@ -32,6 +32,8 @@ from tracker.score import TruthMatcher
 from tracker.tracker import Tracker, tracked_poses_message
 
 log = logging.getLogger("shoal.tracker")
+DITHER_SEED = 0x5D17
+"""Seeds the observation dither with the frame number."""
 
 
 class TrackerNode:
@@ -77,6 +79,17 @@ class TrackerNode:
             self._observer_key = key
         return self._observer
 
+    def dithered(self, xy_cm: np.ndarray, frame: int) -> np.ndarray:
+        """Filtered positions (n, 2) plus the observation dither (TrackerConfig.observation_dither_cm), a pure function
+        of the frame number, so a replay computes the same observations."""
+        c = self.tracker.config
+        if c.observation_dither_cm == 0.0:
+            return xy_cm
+        rng = np.random.default_rng([DITHER_SEED, int(frame) % 2**63])
+        magnitude = rng.normal(c.observation_dither_cm, c.observation_dither_std_cm, len(xy_cm))
+        direction = rng.uniform(0.0, 2.0 * np.pi, len(xy_cm))
+        return xy_cm + magnitude[:, None] * np.stack([np.cos(direction), np.sin(direction)], axis=1)
+
     def on_frame(self, frame: CameraFrame) -> tuple[TrackedPoses, list[FishObservation]]:
         """Track one frame; the filtered poses of every track and the observations of the fish not lost."""
         t0 = time.perf_counter()
@@ -87,7 +100,7 @@ class TrackerNode:
         seen = [p for p in poses if p.status != "lost"]
         observations: list[FishObservation] = []
         if len(seen) >= 2:
-            xy = np.array([p.xy_cm for p in seen])[None]
+            xy = self.dithered(np.array([p.xy_cm for p in seen]), frame.frame)[None]
             heading = np.array([p.heading_rad for p in seen])[None]
             values, neighbours = self.observer(len(seen)).observe(xy, heading)
             ids = [p.fish for p in seen]

@@ -145,6 +145,8 @@ def add_parsers(sub) -> None:
     trk.add_argument("--start", help="start poses, JSON {fish, xy_cm, heading_rad} (default: from the hub)")
     trk.add_argument("--coast-limit", type=int, default=t.coast_limit, help="frames without detection before lost")
     trk.add_argument("--heading-noise", type=float, default=t.heading_noise_rad, help="std of a detected heading, rad")
+    trk.add_argument("--dither", type=float, default=t.observation_dither_cm,
+                     help="mean dither added to each position before the observation, cm (e_O's; 0: none)")  # fmt: skip
     trk.add_argument("--detections", help="track a file of frames (JSON lines or CSV) instead of the camera")
     trk.add_argument("-o", "--output", help="with --detections: write the poses here (JSON lines)")
     trk.add_argument("--score", action="store_true",
@@ -301,7 +303,12 @@ def cmd_tracker(args: argparse.Namespace) -> int:
             only = {int(v) for v in args.fish.split(",")}
         except ValueError:
             raise ShoalError(f"--fish expects comma-separated fish ids, got {args.fish!r}") from None
-    node = TrackerNode(TrackerConfig(coast_limit=args.coast_limit, heading_noise_rad=args.heading_noise), only=only)
+    node = TrackerNode(
+        TrackerConfig(
+            coast_limit=args.coast_limit, heading_noise_rad=args.heading_noise, observation_dither_cm=args.dither
+        ),
+        only=only,
+    )
     if args.detections:
         if not args.start:
             raise ShoalError("tracking a detections file needs the start poses: --start FILE (docs/tracker.md)")
