@@ -7,6 +7,8 @@ The first policy is drawn on the left, `--compare` (if given) on the right, on t
 R_C = 80 unless --fish/--radius). A fish is lost when its steady-window mean squared distance to the
 circle exceeds 25 cm^2 (simhub.metrics.LOST_CM2); those are drawn in red. The commanded curvature is the
 chosen action's Table-I heading change per cm, times R_C: 1 holds a fish on the circle, above 1 turns it in.
+The last panel is each fish's angle around the circle ahead of fish 0 against its slot's (dashed): two lines
+that cross are two fish that swapped places, which a formation of distances cannot swim out of unless one passes.
 """
 
 from __future__ import annotations
@@ -57,8 +59,20 @@ def column(axes, result, name: str, radius_cm: float) -> None:
                 color="C3" if i in lost else "0.6")  # fmt: skip
     ax.axhline(1.0, color="k", ls="--", lw=0.8, label="the target circle's curvature")
     ax.set_ylabel("commanded curvature x R_C (1 s mean)")
-    ax.set_xlabel("time (s)")
     ax.legend(fontsize=7)
+    ax = axes[3]
+    centre = np.asarray(result.formation.centre_cm)
+    angle = np.arctan2(xy[..., 1] - centre[1], xy[..., 0] - centre[0])
+    ahead_deg = np.degrees(np.mod(angle - angle[:, :1], 2 * np.pi))
+    slots_deg = np.degrees(np.mod(np.asarray(result.formation.slot_angles_rad) - result.formation.slot_angles_rad[0],
+                                  2 * np.pi))  # fmt: skip
+    for i in range(1, n):
+        ax.plot(t, ahead_deg[:, i], color=f"C{i % 10}", lw=0.8, label=f"fish {i}")
+        ax.axhline(slots_deg[i], color=f"C{i % 10}", ls="--", lw=0.6)
+    ax.set_ylabel("angle ahead of fish 0 (deg; dashed: its slot)")
+    ax.set_ylim(0, 360)
+    ax.set_xlabel("time (s)")
+    ax.legend(fontsize=7, loc="upper right")
 
 
 def main() -> None:
@@ -76,7 +90,7 @@ def main() -> None:
     import matplotlib.pyplot as plt
 
     names = [args.policy] + ([args.compare] if args.compare else [])
-    fig, axes = plt.subplots(3, len(names), figsize=(7 * len(names), 13), squeeze=False)
+    fig, axes = plt.subplots(4, len(names), figsize=(7 * len(names), 16), squeeze=False)
     for k, name in enumerate(names):
         result = run_episode(load_policy(name), args.fish, 1500, seed=args.seed, radius_cm=args.radius)
         label = Path(name).stem if name.endswith(".npz") else name

@@ -13,6 +13,7 @@ torch = pytest.importorskip("torch", reason="the learning tests need torch (the 
 from agents import load_policy  # noqa: E402
 from agents.features import N_FEATURES, features  # noqa: E402
 from agents.learn.algorithms import ALGORITHMS  # noqa: E402
+from agents.learn.greedy_eval import case_episodes  # noqa: E402
 from agents.learn.settings import TrainSettings  # noqa: E402
 from agents.learn.train import train  # noqa: E402
 from agents.policy_file import load_policy_file, save_policy  # noqa: E402
@@ -171,7 +172,7 @@ def test_the_mean_stream_rule_gives_every_fish_the_mean_of_the_streams(trained, 
 
 def test_a_run_with_evaluations_logs_them_and_exports_the_best(tmp_path):
     settings = TrainSettings(algo="c2vdn", episodes=64, seed=2, n_envs=16, time_budget_s=0.0, select_every=1,
-                             select_episodes=1, select_steps=100)  # fmt: skip
+                             select_episodes=1, select_fish_episodes=6, select_steps=100)  # fmt: skip
     result = train(settings, tmp_path, progress=False, config_overrides=QUICK)
     rows = [json.loads(json.dumps(r)) for r in csv.DictReader(open(tmp_path / "train.csv"))]
     evaluated = [r for r in rows if r.get("eval_score")]
@@ -181,8 +182,9 @@ def test_a_run_with_evaluations_logs_them_and_exports_the_best(tmp_path):
     assert result.exported_episodes == int(best["episode"])
     for r in evaluated:  # the score: errors, lost fish and near-collisions per episode, each case
         cases = [k[len("eval_") : -len("_err_t")] for k in r if k.endswith("_err_t") and k != "eval_err_t"]
+        episodes = {c: case_episodes(int(c.split("f")[0]), 1, 6) for c in cases}  # 3 and 4 fish: 2; 10, 30: 1
         expected = sum(float(r[f"eval_{c}_err_t"]) + float(r[f"eval_{c}_err_f"]) + 100.0 * int(r[f"eval_{c}_lost"])
-                       + 2.0 * int(r[f"eval_{c}_collisions"]) for c in cases)  # fmt: skip
+                       + 2.0 * int(r[f"eval_{c}_collisions"]) / episodes[c] for c in cases)  # fmt: skip
         assert float(r["eval_score"]) == pytest.approx(expected, abs=0.01 * len(cases))
         assert int(r["eval_collisions"]) == sum(int(r[f"eval_{c}_collisions"]) for c in cases)
     saved = json.loads((tmp_path / "settings.json").read_text())
@@ -190,6 +192,18 @@ def test_a_run_with_evaluations_logs_them_and_exports_the_best(tmp_path):
     with np.load(result.policy_path) as data:
         meta = json.loads(str(data["meta"]))
     assert meta["episodes"] == result.exported_episodes and meta["trained_episodes"] == 64
+    kept = sorted((tmp_path / "evaluated").glob("episode_*.npz"))  # every evaluated policy, to choose again
+    assert [int(p.stem.split("_")[1]) for p in kept] == [int(r["episode"]) for r in evaluated]
+    chosen = load_policy(tmp_path / "evaluated" / f"episode_{result.exported_episodes:06d}.npz")
+    obs = Pool(4, seed=3).reset()[0]
+    np.testing.assert_array_equal(chosen.act(obs), load_policy(result.policy_path).act(obs))
+
+
+def test_a_selection_case_runs_enough_episodes_to_hold_select_fish_episodes():
+    assert [case_episodes(n, 12, 192) for n in (3, 4, 10, 30)] == [64, 48, 20, 12]
+    assert [case_episodes(n, 12, 0) for n in (3, 30)] == [12, 12]
+    with pytest.raises(ShoalError, match="select_fish_episodes must be an integer >= 0, got -1"):
+        TrainSettings(select_fish_episodes=-1)
 
 
 def test_a_loss_that_becomes_nan_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, monkeypatch):

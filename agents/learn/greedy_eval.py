@@ -73,16 +73,24 @@ def evaluate_policy(
     episodes: int = SELECTION_EPISODES,
     steps: int = SELECTION_STEPS,
     collision_cm2: float = 0.0,
+    fish_episodes: int = 0,
 ) -> GreedyEvaluation:
-    """`policy` on the selection cases, episodes seeded seed, seed + 1, ..."""
+    """`policy` on the selection cases, episodes seeded seed, seed + 1, ...: a case of n fish runs
+    max(episodes, ceil(fish_episodes / n)) of them."""
     cases, score = {}, 0.0
     for n_fish, radius_cm, slots in SELECTION_CASES:
-        steady = evaluate(policy, "", [n_fish], radius_cm, episodes, seed, steps, model=model, slots=slots)[1]
+        n_episodes = case_episodes(n_fish, episodes, fish_episodes)
+        steady = evaluate(policy, "", [n_fish], radius_cm, n_episodes, seed, steps, model=model, slots=slots)[1]
         err_t, err_f, lost = steady["err_t"], steady["err_f"], steady["lost_fish_episodes"]
         collisions = steady["collisions"]
         cases[f"{n_fish}f" if slots == "equal" else f"{n_fish}f_{slots}"] = (err_t, err_f, lost, collisions)
-        score += err_t + err_f + LOST_PENALTY_CM2 * lost + collision_cm2 * collisions / episodes
+        score += err_t + err_f + LOST_PENALTY_CM2 * lost + collision_cm2 * collisions / n_episodes
     return GreedyEvaluation(cases, score)
+
+
+def case_episodes(n_fish: int, episodes: int, fish_episodes: int) -> int:
+    """Episodes of a selection case of `n_fish` fish: `episodes`, or more until it has `fish_episodes` fish-episodes."""
+    return max(episodes, -(-fish_episodes // n_fish))
 
 
 def evaluate_weights(weights: PolicyWeights, settings, model: ModelConfig | None = None) -> GreedyEvaluation:
@@ -91,5 +99,5 @@ def evaluate_weights(weights: PolicyWeights, settings, model: ModelConfig | None
     policy = NumpyPolicy(weights, meta)
     return evaluate_policy(
         policy, settings.select_seed, model, settings.select_episodes, settings.select_steps,
-        settings.select_collision_cm2,
+        settings.select_collision_cm2, settings.select_fish_episodes,
     )  # fmt: skip

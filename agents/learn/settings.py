@@ -26,10 +26,11 @@ class TrainSettings:
     """Algorithm name (agents.learn.ALGORITHM_NAMES)."""
     n_fish: int = 3
     """Agents trained together (the paper: 3)."""
-    mixed_fish: int | None = None
-    """Rounds alternate between n_fish and this many fish; a pool of another count than the streams runs every fish
-    through every stream, averaged (the 'mean' stream rule). 0: every episode has n_fish fish. None: MIXED_FISH for
-    the algorithms whose networks see one fish at a time, 0 for maddpg (its critic sees exactly n_fish)."""
+    mixed_fish: int | tuple[int, ...] | None = None
+    """Rounds alternate between n_fish and this many fish (a list: n_fish, then each count in turn); a pool of
+    another count than the streams runs every fish through every stream, averaged (the 'mean' stream rule).
+    0: every episode has n_fish fish. None: MIXED_FISH for the algorithms whose networks see one fish at a time,
+    0 for maddpg (its critic sees exactly n_fish)."""
     episodes: int = 24_000
     """Training episodes of 300 steps, 64 at a time (the paper: 1500; exploration decays over the first sixth)."""
     time_budget_s: float = 900.0
@@ -80,7 +81,11 @@ class TrainSettings:
     select_seed: int = 30_000
     """First seed of those evaluations: kept apart from every seed a result is reported on."""
     select_episodes: int = 12
-    """Episodes per case of each evaluation (agents.learn.greedy_eval.SELECTION_CASES)."""
+    """Episodes per case of each evaluation (agents.learn.greedy_eval.SELECTION_CASES), at least."""
+    select_fish_episodes: int = 0
+    """Fish-episodes per case, at least: a case of n fish runs max(select_episodes, ceil(this / n)) episodes, so
+    the rare break-ups of small teams (a swapped pair at 4 fish) are seen as often as those of large ones (0: off;
+    192 measured, docs/learning.md: every checkpoint of a run swaps about as often, so it chose no better one)."""
     select_steps: int = 1000
     """Steps per episode of each evaluation (its second half is the steady window)."""
     obs_smoothing: float = 1.0
@@ -90,6 +95,13 @@ class TrainSettings:
     init_from: str | None = None
     """Start the networks and optimisers from another run's checkpoint.pt (same algo and fish), e.g. to
     fine-tune a Table-I policy in a fitted F_s; episodes, exploration and the log start afresh."""
+
+    @property
+    def mixed_counts(self) -> tuple[int, ...]:
+        """The fish counts of the rounds besides n_fish's (empty: every round has n_fish fish)."""
+        if isinstance(self.mixed_fish, tuple):
+            return self.mixed_fish
+        return (self.mixed_fish,) if self.mixed_fish else ()
 
     def __post_init__(self) -> None:
         require_choice("algo", self.algo, ALGORITHM_NAMES)
@@ -102,9 +114,11 @@ class TrainSettings:
             raise ShoalError(
                 f"mixed_fish={self.mixed_fish}: {self.algo}'s critic sees exactly n_fish fish; give mixed_fish=0"
             )
-        if self.mixed_fish:
+        if isinstance(self.mixed_fish, list | tuple):
+            object.__setattr__(self, "mixed_fish", tuple(self.mixed_fish))
+        for count in self.mixed_counts:
             try:
-                validate_n_fish(self.mixed_fish)
+                validate_n_fish(count)
             except ShoalError as e:
                 raise ShoalError(f"mixed_fish: {e} (0: every episode has n_fish fish)") from None
         for name in ("episodes", "n_envs", "checkpoint_every", "action_repeat", "episode_steps", "select_episodes",
@@ -116,7 +130,7 @@ class TrainSettings:
             raise ShoalError(
                 f"episode_steps ({self.episode_steps}) must be a multiple of action_repeat ({self.action_repeat})"
             )
-        for name in ("select_every", "select_seed"):
+        for name in ("select_every", "select_seed", "select_fish_episodes"):
             value = getattr(self, name)
             if isinstance(value, bool) or int(value) != value or value < 0:
                 raise ShoalError(f"{name} must be an integer >= 0, got {value!r}")

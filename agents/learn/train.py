@@ -8,6 +8,8 @@
     checkpoint.pt   networks, optimisers, counters, the log and the best evaluated policy; `resume=True` continues
     policy.npz      the greedy policy with the lowest evaluation score (the last one without evaluations),
                     for numpy alone (agents.load_policy reads it)
+    evaluated/      each evaluated greedy policy, episode_NNNNNN.npz (its score in train.csv), to choose again on
+                    seeds of one's own
     settings.json   what was run, and the classical controller's evaluation
 The replay buffer is not checkpointed: a resumed run refills it (one warm-up) before learning on.
 """
@@ -130,6 +132,9 @@ def _typed(key: str, value, current, what: str):
     elif isinstance(current, float):
         ok = isinstance(value, int | float)
         value = float(value) if ok else value
+    elif key == "mixed_fish" and isinstance(value, list):  # an int field that takes a list of counts too
+        ok = all(isinstance(v, int) and not isinstance(v, bool) for v in value)
+        value = tuple(value) if ok else value
     elif isinstance(current, tuple):
         ok = isinstance(value, list | tuple) and len(value) == len(current)
         value = tuple(value) if ok else value
@@ -220,12 +225,13 @@ class Trainer:
                 settings.select_episodes,
                 settings.select_steps,
                 settings.select_collision_cm2,
+                settings.select_fish_episodes,
             )
             self.reference = {"err_t": c.err_t, "err_f": c.err_f, "score": c.score}
         (self.out / "settings.json").write_text(
             json.dumps({"settings": asdict(settings), "config": asdict(config), "classical": self.reference}, indent=2)
         )
-        self.fish_counts = (settings.n_fish, settings.mixed_fish) if settings.mixed_fish else (settings.n_fish,)
+        self.fish_counts = (settings.n_fish, *settings.mixed_counts)
         """The fish of each round, in turn."""
         self.buffers = {
             n: ReplayBuffer(config.buffer_size, n, N_FEATURES, seed=settings.seed + self.episodes_done + k)
@@ -333,9 +339,18 @@ class Trainer:
         s = self.settings
         weights = self.algo.export()
         evaluation = evaluate_weights(weights, s, self.model)
+        self._export(self.out / "evaluated" / f"episode_{self.episodes_done:06d}.npz", weights, self.episodes_done)
         if self.best is None or evaluation.score < self.best[0]:
             self.best = (evaluation.score, weights, self.episodes_done)
         return evaluation
+
+    def _export(self, path: Path, weights: PolicyWeights, episodes: int) -> Path:
+        """A greedy policy file of the networks after `episodes` episodes."""
+        s = self.settings
+        path.parent.mkdir(parents=True, exist_ok=True)
+        extra = {"name": f"{s.algo}-seed{s.seed}", "training": asdict(s), "episodes": episodes,
+                 "trained_episodes": self.episodes_done, "obs_smoothing": s.obs_smoothing}  # fmt: skip
+        return save_policy(path, weights, s.algo, extra=extra, stream_rule=s.stream_rule)
 
     def _finish(self, wall_s: float) -> TrainResult:
         s = self.settings
@@ -343,19 +358,7 @@ class Trainer:
         title = f"{s.algo}, {s.n_fish} fish, seed {s.seed}"
         plot_training(self.log, self.out / "curve.png", title, self.reference)
         weights, episodes = (self.algo.export(), self.episodes_done) if self.best is None else self.best[1:]
-        policy_path = save_policy(
-            self.out / "policy.npz",
-            weights,
-            s.algo,
-            extra={
-                "name": f"{s.algo}-seed{s.seed}",
-                "training": asdict(s),
-                "episodes": episodes,
-                "trained_episodes": self.episodes_done,
-                "obs_smoothing": s.obs_smoothing,
-            },
-            stream_rule=s.stream_rule,
-        )
+        policy_path = self._export(self.out / "policy.npz", weights, episodes)
         rewards = np.array([row["reward"] for row in self.log])
         tail = rewards[-max(1, len(rewards) // 10) :]
         evaluations = sum("eval_score" in row for row in self.log)
