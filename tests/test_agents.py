@@ -273,3 +273,17 @@ def test_mixed_fish_rounds_alternate_between_the_two_counts_and_fill_a_buffer_ea
     assert TrainSettings(algo="maddpg").mixed_fish == 0 and TrainSettings(mixed_fish=0).mixed_fish == 0
     with pytest.raises(ShoalError, match=r"mixed_fish=5: maddpg's critic sees exactly n_fish fish; give mixed_fish=0"):
         TrainSettings(algo="maddpg", mixed_fish=5)
+
+
+def test_mixed_fish_takes_a_list_and_the_rounds_cycle_through_every_count(tmp_path):
+    from agents.learn.train import Trainer, apply_overrides
+
+    settings, _ = apply_overrides(TrainSettings(algo="c2vdn", episodes=48, seed=5, **TINY), {"mixed_fish": [4, 5]})
+    assert settings.mixed_fish == (4, 5) and settings.mixed_counts == (4, 5)
+    trainer = Trainer(settings, tmp_path, progress=False, config_overrides=QUICK)
+    trainer.run()
+    assert {n: b.size > 0 for n, b in trainer.buffers.items()} == {3: True, 4: True, 5: True}  # a round of each
+    with pytest.raises(ShoalError, match=r"--set mixed_fish: setting mixed_fish takes a int like 5, got \[4, 'a'\]"):
+        apply_overrides(TrainSettings(), {"mixed_fish": [4, "a"]})
+    with pytest.raises(ShoalError, match=r"mixed_fish: number of fish must be an integer >= 2, got 1"):
+        TrainSettings(mixed_fish=(4, 1))
