@@ -11,7 +11,8 @@ from agents.classical import ClassicalController
 from simhub import ModelConfig, Pool
 from simhub.camera import CameraConfig, camera_frame
 from simhub.formation import Formation
-from simhub.wire.messages import CameraFrame, StartPoses
+from simhub.geometry import signed_distance_to_circle
+from simhub.wire.messages import CameraFrame, FormationMessage, StartPoses
 from tracker.config import TrackerConfig
 from tracker.files import read_detections
 from tracker.node import TrackerNode
@@ -103,7 +104,7 @@ def precise_camera_loop(dither_cm: float, steps: int = 1500, seed: int = 0) -> f
     pool = Pool(3, formation=Formation.make(3, 80.0), seed=seed)
     pool.reset()
     node = TrackerNode(TrackerConfig(observation_dither_cm=dither_cm))
-    node.formation = node.formation.__class__(0.0, list(pool.centre_cm[0]), 80.0, None, "equal")
+    node.formation = FormationMessage(0.0, list(pool.centre_cm[0]), 80.0, None, "equal")
     node.start(StartPoses(0, 0.0, [0, 1, 2], pool.xy_cm[0].tolist(), pool.heading_rad[0].tolist()))
     controller, squared = ClassicalController(), []
     for k in range(steps):
@@ -112,7 +113,7 @@ def precise_camera_loop(dither_cm: float, steps: int = 1500, seed: int = 0) -> f
         observations = node.on_frame(CameraFrame(k, k / 25, exact))[1]
         pool.step(controller.act(np.array([o.values for o in observations]))[None])
         if k >= steps // 2:
-            squared.append((np.hypot(*(pool.xy_cm[0] - pool.centre_cm[0]).T) - 80.0) ** 2)
+            squared.append(signed_distance_to_circle(pool.xy_cm[0], pool.centre_cm[0], 80.0) ** 2)
     return float(np.mean(squared))
 
 
