@@ -56,10 +56,11 @@ def _die_with_parent() -> None:
 
 
 def _stop_event() -> threading.Event:
-    """An Event set by SIGTERM or SIGINT."""
+    """An Event set by SIGTERM or SIGINT, from a thread: set in the handler, it can deadlock a `stop.wait()` (as in
+    shoal.process, which these shoal-free echoes do not import)."""
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(sig, lambda *_: stop.set())
+        signal.signal(sig, lambda *_: threading.Thread(target=stop.set, daemon=True).start())
     return stop
 
 

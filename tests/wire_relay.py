@@ -85,8 +85,9 @@ if __name__ == "__main__":
     import faulthandler
 
     faulthandler.register(signal.SIGUSR1)
+    from shoal.process import install_stop_signals
+
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    install_stop_signals(stop)
     result = relay(sys.argv[1], sys.argv[2], float(sys.argv[3]), float(sys.argv[4]), int(sys.argv[5]), stop)
     print(f"relay stopped: {result}", flush=True)
