@@ -6,6 +6,10 @@ The classical reference (`classical`), the exploring controller (`explore`), net
 Everything torch — C2VDN, the baselines, training — is in `agents.learn`, which nothing here imports.
 """
 
+import simhub.determinism  # noqa: F401 - first: numpy's AVX-512 kernels off before numpy is imported
+
+# isort: split
+
 from agents.classical import ClassicalController
 from agents.policy_file import NumpyPolicy
 from agents.registry import POLICY_NAMES, load_policy

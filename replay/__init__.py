@@ -2,3 +2,6 @@
 
 Also F_s from recordings: the motion samples (`replay.fs_samples`) and their fit (`replay.fit_fs`, torch).
 """
+
+import simhub.determinism  # noqa: F401 - first: numpy's AVX-512 kernels off before numpy is imported
+# isort: split

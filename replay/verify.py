@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from replay.recording import Recording, check_versions, read_recording
+from simhub import determinism
 from simhub.actions import STOP
 from simhub.errors import ShoalError
 from simhub.observation import OBS_LAYOUT_VERSION
@@ -101,6 +102,9 @@ def verify(path, policy: str | None = None, recording: Recording | None = None) 
     t0 = time.perf_counter()
     rec = recording or read_recording(path)
     verdict = Verdict()
+    simd = determinism.check()
+    if simd:
+        verdict.notes.append(f"cpu: {simd}")
     observations = rec.of_type("shoal.FishObservation")
     layouts = {o.get("layout") for o in observations}
     if layouts - {OBS_LAYOUT_VERSION}:

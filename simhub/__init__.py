@@ -7,6 +7,10 @@ Three layers, each importing only the ones before it (docs/architecture.md):
 - the nodes: `simhub.swarm` (the simulator of one run, network-free) and `simhub.hub` (it, on Zenoh).
 """
 
+from simhub import determinism  # noqa: F401 - first: numpy's AVX-512 kernels off before numpy is imported
+
+# isort: split
+
 from simhub.actions import ACTIONS, N_ACTIONS, STEP_HZ, Action, action, action_index
 from simhub.config import ModelConfig, TaskConfig
 from simhub.core import Pool, StepResult
