@@ -26,11 +26,13 @@ publisher waits until every one of its publishers has a matching subscriber).
 - CPU us per message of the receiver, router and publishers, from /proc/PID/task/*/schedstat.
 
 Cost: `shoal launch --fish 10 --policy classical --steps 1000 --json` with and without
-`--record FILE`, `--pairs` pairs, the order within a pair alternating; each run's median step_ms
-from the launch summary, the ratio with / without per pair, and the median of those ratios. The
-same pairs with, instead of the recorder, this file's bare subscriber on the launch's router
-(`--bare-pairs`) give the cost of any one more subscriber of every message: the router sends
-each message twice and one more process wakes for each, which no recorder can avoid.
+`--record FILE` (recorded on the router's own session, the launch's default), `--pairs` pairs, the
+order within a pair alternating; each run's median step_ms from the launch summary, the ratio with /
+without per pair, and the median of those ratios. The same with `--record-in process` (a `shoal
+record` client, `--process-pairs`), and with, instead of any recorder, this file's bare subscriber
+on the launch's router (`--bare-pairs`): the cost of any one more client subscribing to every
+message (the router sends each message twice and one more process wakes for each), which a
+recorder in the router does not pay.
 
 Final figures should be taken on a quiet machine: before its first run and before each next one
 the benchmark waits (polling every 30 s, at most `--wait-limit`, 40 min, in all) while another
@@ -363,13 +365,19 @@ def wait_for_port(endpoint: str, timeout_s: float = 30.0) -> None:
             time.sleep(0.05)
 
 
+RECORD_ARMS = {"record": "router", "record-process": "process"}
+"""The cost arms that record, and where (`shoal launch --record-in`)."""
+
+
 def launch_run(arm: str, fish: int, steps: int, policy: str, folder: Path) -> dict:
-    """One `shoal launch ... --json`: alone (arm 'none'), with `--record FILE` ('record') or with this file's bare
-    subscriber on the launch's router ('subscriber'); its median and p99 step, and what the arm received."""
+    """One `shoal launch ... --json`: alone (arm 'none'), with `--record FILE` on the router's session ('record') or
+    in a `shoal record` process ('record-process'), or with this file's bare subscriber on the launch's router
+    ('subscriber'); its median and p99 step, and what the arm received."""
     endpoint = free_endpoint()
     record = folder / f"cost-{time.time_ns()}.mcap"
+    recording = ["--record", str(record), "--record-in", RECORD_ARMS[arm]] if arm in RECORD_ARMS else []
     cmd = [sys.executable, "-m", "shoal", "launch", "--fish", str(fish), "--policy", policy, "--steps", str(steps),
-           "--listen", endpoint, "--json", *(["--record", str(record)] if arm == "record" else [])]  # fmt: skip
+           "--listen", endpoint, "--json", *recording]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=folder)
     sub = None
     try:
@@ -401,7 +409,7 @@ def launch_run(arm: str, fish: int, steps: int, policy: str, folder: Path) -> di
     if arm == "subscriber":
         row["messages_received"] = received
         row["missed_some"] = received < summary["steps"] * (2 * fish + 1)  # each step's observations, actions, state
-    if arm == "record":
+    if arm in RECORD_ARMS:
         from replay.recording import read_recording
 
         rec = read_recording(record)
@@ -434,7 +442,10 @@ def cost(arm: str, pairs: int, fish: int, steps: int, policy: str, folder: Path,
             "with": got[arm],
         })  # fmt: skip
     ratios = [r["ratio"] for r in rows]
-    with_what = "--record FILE" if arm == "record" else "a bare Zenoh subscriber of shoal/** on its router"
+    with_what = {
+        "record": "--record FILE (on the router's session)",
+        "record-process": "--record FILE --record-in process (a shoal record process)",
+    }.get(arm, "a bare Zenoh subscriber of shoal/** on its router")
     out = {
         "command": f"shoal launch --fish {fish} --policy {policy} --steps {steps} --json, with and without {with_what}",
         "pairs": pairs,
@@ -442,11 +453,11 @@ def cost(arm: str, pairs: int, fish: int, steps: int, policy: str, folder: Path,
         "with_median_ms": float(np.median([r["with_ms"] for r in rows])),
         "ratio": float(np.median(ratios)),
         "ratio_range": [min(ratios), max(ratios)],
-        "ratio_met": float(np.median(ratios)) <= COST_TARGET,
+        "ratio_met": float(np.median(ratios)) <= COST_TARGET if arm in RECORD_ARMS else None,
         "runs_beside_other_benchmarks": sum(r[k]["other_benchmarks"] > 0 for r in rows for k in ("with", "without")),
         "by_pair": rows,
     }
-    if arm == "record":
+    if arm in RECORD_ARMS:
         out["states_lost"] = sum(r["with"]["states_lost"] for r in rows)
     else:
         out["runs_missing_messages"] = sum(r["with"]["missed_some"] for r in rows)
@@ -558,32 +569,38 @@ def format_tables(results: dict) -> str:
             f"benchmark: {t['runs_beside_other_benchmarks']} of {2 * t['rounds']}",
             "",
         ]
-    for key, title in (("cost", "Cost of recording"), ("cost_bare_subscriber", "Cost of a bare subscriber")):
+    costs = (
+        ("cost", "Cost of recording in the router"),
+        ("cost_record_process", "Cost of recording in a process of its own"),
+        ("cost_bare_subscriber", "Cost of a bare subscriber"),
+    )
+    for key, title in costs:
         c = results.get(key)
         if not c:
             continue
-        lost = "states lost" if key == "cost" else "messages received"
+        recorded = key != "cost_bare_subscriber"
+        lost = "states lost" if recorded else "messages received"
         lines += [
             f"{title}: {c['command']}, {c['pairs']} pairs",
             f"| pair | order | without: median step ms | with | with / without | {lost} |",
             "|---:|---|---:|---:|---:|---:|",
         ]
         for i, p in enumerate(c["by_pair"]):
-            got = p["with"]["states_lost"] if key == "cost" else p["with"]["messages_received"]
+            got = p["with"]["states_lost"] if recorded else p["with"]["messages_received"]
             lines.append(
                 f"| {i} | {p['order']} | {p['without_ms']:.2f} | {p['with_ms']:.2f} | {p['ratio']:.3f} | {got} |"
             )
         lo, hi = c["ratio_range"]
-        target = f"<= {COST_TARGET}: {'met' if c['ratio_met'] else 'NOT met'}; " if key == "cost" else ""
+        target = f"<= {COST_TARGET}: {'met' if c['ratio_met'] else 'NOT met'}; " if recorded else ""
         lines += [
             f"median with / without: {c['ratio']:.3f} ({lo:.3f}-{hi:.3f}; {target}runs beside another benchmark: "
             f"{c['runs_beside_other_benchmarks']} of {2 * c['pairs']})",
             "",
         ]
-    if results.get("cost") and results.get("cost_bare_subscriber"):
+    if results.get("cost_record_process") and results.get("cost_bare_subscriber"):
         lines.append(
-            "recording's cost over a bare subscriber's: "
-            f"{results['cost']['ratio'] / results['cost_bare_subscriber']['ratio']:.3f}"
+            "a recording process's cost over a bare subscriber's: "
+            f"{results['cost_record_process']['ratio'] / results['cost_bare_subscriber']['ratio']:.3f}"
         )
     return "\n".join(lines)
 
@@ -604,6 +621,8 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=5000, help="throughput: steps of 21 messages per run")
     parser.add_argument("--publishers", type=int, default=1, help="publisher processes sharing the fish")
     parser.add_argument("--pairs", type=int, default=5, help="cost: launch pairs without and with --record")
+    parser.add_argument("--process-pairs", type=int, default=5,
+                        help="cost: launch pairs without and with --record --record-in process")  # fmt: skip
     parser.add_argument(
         "--bare-pairs",
         type=int,
@@ -644,11 +663,15 @@ def main() -> None:
     }
     with tempfile.TemporaryDirectory(prefix="shoal-bench-recorder-") as tmp:
         folder = Path(tmp)
-        with tqdm(total=2 * (args.rounds + args.pairs + args.bare_pairs), desc="recorder") as bar:
+        with tqdm(total=2 * (args.rounds + args.pairs + args.process_pairs + args.bare_pairs), desc="recorder") as bar:
             if args.rounds:
                 results["throughput"] = throughput(args.rounds, args.steps, args.publishers, folder, bar, gate)
             if args.pairs:
                 results["cost"] = cost("record", args.pairs, FISH, args.launch_steps, args.policy, folder, bar, gate)
+            if args.process_pairs:
+                results["cost_record_process"] = cost(
+                    "record-process", args.process_pairs, FISH, args.launch_steps, args.policy, folder, bar, gate
+                )
             if args.bare_pairs:
                 results["cost_bare_subscriber"] = cost(
                     "subscriber", args.bare_pairs, FISH, args.launch_steps, args.policy, folder, bar, gate

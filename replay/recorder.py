@@ -1,6 +1,7 @@
 """`shoal record`: every sample under the namespace to MCAP, one channel per key, with its message type's JSON Schema.
 
-log_time is when the recorder received a sample (ns since the Unix epoch), publish_time the
+log_time is when a sample reached the router (its Zenoh timestamp, ns since the Unix epoch; the
+recorder's clock on arrival for a sample without one and for liveliness changes), publish_time the
 message's own `stamp`. Chunks are zstd-compressed and closed at least every `flush_s`
 seconds, so a recorder killed mid-run loses at most about that much (`shoal replay
 recover` keeps the rest). Beside the raw channels, swarm states are also drawn, at most `scene_hz`
@@ -13,7 +14,8 @@ in MCAP metadata records:
 `shoal.run` at the start (what the recorder was told), `shoal.hub` at the end (the hub's
 last status: seed, mode, dynamics, members).
 
-Zenoh callbacks only append to a deque; this process's main loop does all the writing.
+Samples wait in each subscriber's Zenoh FIFO channel until this process's main loop takes and writes them;
+the one Python callback, for liveliness tokens, only appends to a deque.
 """
 
 from __future__ import annotations
@@ -49,6 +51,12 @@ SCENE_HZ = 30.0
 """States drawn as a Foxglove scene per second of log time at most: drawing is most of the recorder's work, and a
 lockstep run's hundreds of states a second are more than any display shows (every state is recorded raw)."""
 CHUNK_BYTES = 4 << 20
+FIFO_SAMPLES = 1 << 15
+"""Samples a subscriber's channel holds for the writing thread; when it is full, Zenoh waits (nothing is dropped)."""
+TAKE_BATCH = 4096
+"""Samples taken from one subscriber before the others' turn."""
+IDLE_S = 0.002
+"""The writing thread's sleep when every channel is empty."""
 QUIET_S = 0.2
 """On stop, the recorder keeps writing until no sample has arrived for this long."""
 SHUTDOWN_S = 2.0
@@ -176,11 +184,20 @@ class Recorder:
         self._writer.add_metadata(RUN_METADATA, {"started": f"{time.time():.6f}", **self.meta})
         self._last_flush = time.monotonic()
 
-    # handed over by callbacks: no zenoh, no I/O
-    def on_sample(self, sample) -> None:
-        """Zenoh callback: queue the sample with its receive time."""
-        self.pending.append((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
+    # samples: pulled from the subscribers' own FIFO channels by the writing thread, no Python callback in between
+    def take(self, subscriber, limit: int = TAKE_BATCH) -> int:
+        """Write up to `limit` samples that `subscriber` (declared with a FifoChannel) holds; how many it held."""
+        n = 0
+        while n < limit:
+            sample = subscriber.try_recv()
+            if sample is None:
+                break
+            stamp = sample.timestamp
+            self.write(str(sample.key_expr), sample.payload.to_bytes(), _ntp64_ns(stamp) if stamp else time.time_ns())
+            n += 1
+        return n
 
+    # handed over by callbacks: no zenoh, no I/O
     def on_liveliness(self, sample) -> None:
         """Zenoh callback for tokens: queue a shoal.Liveliness message on the token's key."""
         key = str(sample.key_expr)
@@ -250,22 +267,26 @@ class Recorder:
             self.counts[topic] = self.counts.get(topic, 0) + 1
             self.drawn += 1
 
-    def drain(self) -> int:
-        """Write everything queued so far; flush a chunk if the last flush is flush_s old. Returns how many."""
+    def drain(self, subscribers=()) -> int:
+        """Write the queued liveliness changes and what `subscribers` hold; flush a chunk if the last flush is flush_s
+        old. Returns how many messages were written."""
         n = 0
         pending = self.pending
         while pending:
             self.write(*pending.popleft())
             n += 1
+        for subscriber in subscribers:
+            n += self.take(subscriber)
         if time.monotonic() - self._last_flush >= self.flush_s:
             self._writer.flush()
             pack_chunk_indexes(self._writer)
             self._last_flush = time.monotonic()
         return n
 
-    def finish(self) -> dict:
+    def finish(self, subscribers=()) -> dict:
         """Write what is left, the hub metadata and the summary; close the file. Returns the counts."""
-        self.drain()
+        while self.drain(subscribers):
+            pass
         if self._last_status is not None:
             try:
                 status = json.loads(self._last_status)
@@ -281,6 +302,11 @@ class Recorder:
             "channels": len(self._channels),
             "by_key": dict(self.counts),
         }
+
+
+def _ntp64_ns(stamp) -> int:
+    """A Zenoh timestamp (an HLC's NTP64 time since the Unix epoch) in ns."""
+    return stamp.get_time_as_ntp64().as_nanos()
 
 
 def limit_malloc_arenas(arenas: int = MALLOC_ARENAS) -> bool:
@@ -304,28 +330,34 @@ def run_recorder(
     stop: threading.Event | None = None,
     flush_s: float = FLUSH_S,
     scene_hz: float = SCENE_HZ,
+    ready_line: str = "recorder ready",
 ) -> dict:
-    """Record until `stop` is set, closing a chunk every `flush_s` s, drawing `scene_hz` scenes a second; counts."""
+    """Record until `stop` is set, closing a chunk every `flush_s` s, drawing `scene_hz` scenes a second; counts.
+
+    `session` may be any shoal process's, the router's own included (`shoal router --record`): there the samples
+    reach the recorder's channel without another hop, and the router's threads never wait for Python."""
     stop = stop or threading.Event()
     ns = Keys(namespace)
     run = {"namespace": namespace, "keys": json.dumps(keys or [ns.everything]), **(meta or {})}
     recorder = Recorder(path, run, flush_s, image_topic=image_key(namespace), scene_hz=scene_hz)
-    subscribers = [session.declare_subscriber(k, recorder.on_sample) for k in (keys or [ns.everything])]
-    subscribers.append(session.liveliness().declare_subscriber(ns.everything, recorder.on_liveliness, history=True))
+    samples = [session.declare_subscriber(k, zenoh.handlers.FifoChannel(FIFO_SAMPLES)) for k in keys or [ns.everything]]
+    tokens = session.liveliness().declare_subscriber(ns.everything, recorder.on_liveliness, history=True)
+    subscribers = [*samples, tokens]
     log.info("recording %s to %s", ", ".join(keys or [ns.everything]), path)
-    print("recorder ready", flush=True)
+    print(ready_line, flush=True)
     try:
         while not stop.is_set():
-            if not recorder.drain():
-                stop.wait(0.005)
+            if not recorder.drain(samples):
+                stop.wait(IDLE_S)
         stopped = time.monotonic()
         quiet_since = stopped  # stopping: keep what is still on its way until the wire is quiet, or time is up
         while time.monotonic() - quiet_since < QUIET_S and time.monotonic() < stopped + SHUTDOWN_S - FINISH_RESERVE_S:
-            if recorder.drain():
+            if recorder.drain(samples):
                 quiet_since = time.monotonic()
-            time.sleep(0.005)
+            else:
+                time.sleep(IDLE_S)
     finally:
-        summary = recorder.finish()  # the file is whole before anything of Zenoh's can hang
+        summary = recorder.finish(samples)  # the file is whole before anything of Zenoh's can hang
         undeclared = threading.Thread(target=lambda: [s.undeclare() for s in subscribers], daemon=True)
         undeclared.start()
         undeclared.join(timeout=0.3)

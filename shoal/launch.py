@@ -33,6 +33,9 @@ from simhub.render import VideoSettings
 from simhub.wire.keys import DEFAULT_NAMESPACE
 from simhub.wire.messages import MODES
 
+RECORD_IN = ("router", "process")
+"""Where `shoal launch --record` records: on the router's own session, or in a `shoal record` process."""
+
 STOP_GRACE_S = 5.0
 """How long a child gets to exit after SIGTERM before it is killed."""
 STARTING_AT_ONCE = 4
@@ -56,6 +59,10 @@ class LaunchSettings:
     listen: str | None = None
     """Router endpoint; None picks a free loopback port."""
     record: str | None = None
+    """Record every message to this MCAP file."""
+    record_in: str = "router"
+    """Where: 'router' (on the router's own session, `shoal router --record`: no extra hop or process) or 'process'
+    (a `shoal record` client of its own, as on another host)."""
     radius_cm: float = DEFAULT_RADIUS_CM
     slots: str = "equal"
     hz: float = STEP_HZ
@@ -94,6 +101,8 @@ class LaunchSettings:
             raise ShoalError("give --steps T or --duration S: a launch must end")
         if self.record is not None and Path(self.record).is_dir():
             raise ShoalError(f"--record must be a file name, got the folder {self.record!r}")
+        if self.record_in not in RECORD_IN:
+            raise ShoalError(f"--record-in must be one of {', '.join(RECORD_IN)}, got {self.record_in!r}")
         if self.view_port is not None and not 0 <= self.view_port <= 65535:
             raise ShoalError(f"--view must be a TCP port 0..65535, got {self.view_port!r}")
 
@@ -231,18 +240,21 @@ def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = N
             files = make_keys(Path(tmp) / "keys", settings.fish, endpoint, settings.namespace, tls=tls)
             creds = {role: ["--config", str(path)] for role, path in files.items()}
         try:
-            router = Child("router", ["router", "--listen", endpoint, *creds.get("router", [])], sink)
+            meta = {
+                "policy": settings.policy, "fish": settings.fish, "mode": settings.mode, "seed": settings.seed,
+                "radius_cm": settings.radius_cm, "slots": settings.slots, "launched_by": "shoal launch",
+            }  # fmt: skip
+            meta_args = [a for k, v in meta.items() for a in ("--meta", f"{k}={v}")]
+            recording = ["--namespace", settings.namespace, *meta_args]
+            in_router = settings.record is not None and settings.record_in == "router"
+            router_argv = ["router", "--listen", endpoint, *creds.get("router", [])]
+            if in_router:
+                router_argv += ["--record", settings.record, *recording]
+            router = Child("router", router_argv, sink)
             children.append(router)
-            _wait_ready(router, 10.0, stop)
-            recorder = None
-            if settings.record:
-                meta = {
-                    "policy": settings.policy, "fish": settings.fish, "mode": settings.mode, "seed": settings.seed,
-                    "radius_cm": settings.radius_cm, "slots": settings.slots, "launched_by": "shoal launch",
-                }  # fmt: skip
-                meta_args = [a for k, v in meta.items() for a in ("--meta", f"{k}={v}")]
-                recorder = Child("recorder", ["record", "-o", settings.record, "--connect", endpoint,
-                                              "--namespace", settings.namespace, *meta_args,
+            _wait_ready(router, 20.0 if in_router else 10.0, stop)
+            if settings.record is not None and not in_router:
+                recorder = Child("recorder", ["record", "-o", settings.record, "--connect", endpoint, *recording,
                                               *creds.get("operator", [])], sink)  # fmt: skip
                 children.append(recorder)
                 _wait_ready(recorder, 20.0, stop)

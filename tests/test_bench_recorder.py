@@ -38,3 +38,11 @@ def test_a_py_spy_profile_is_summarised_by_thread_self_and_inclusive_share(tmp_p
         "drain (r.py:1)": 0.125,
     }
     assert dict(map(tuple, got["inclusive"]))["drain (r.py:1)"] == 0.5
+
+
+def test_each_recording_arm_of_the_cost_pairs_records_every_state(tmp_path):
+    for arm in bench_recorder.RECORD_ARMS:
+        row = bench_recorder.launch_run(arm, 3, 30, "classical", tmp_path)
+        assert row["steps"] == 30 and row["states_lost"] == 0 and row["messages_recorded"] > 30 * 7
+        assert ("recorder" in row["cpu_s"]) == (arm == "record-process")
+    assert list(tmp_path.glob("*.mcap")) == []

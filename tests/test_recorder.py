@@ -1,6 +1,7 @@
 """The recorder's counts add up, and it finishes its file and exits within its deadline after SIGTERM."""
 
 import io
+import json
 import signal
 import subprocess
 import time
@@ -14,6 +15,7 @@ from procs import SHOAL, free_endpoint
 
 from replay.recorder import SHUTDOWN_S, PackedChunkIndex, Recorder, limit_malloc_arenas, pack_chunk_indexes
 from replay.recording import read_recording
+from replay.verify import verify
 from simhub.errors import ShoalError
 
 GOLDEN = Path(__file__).parent / "golden" / "lockstep_4fish_default.mcap"
@@ -108,3 +110,33 @@ def test_packed_chunk_indexes_write_the_same_file_in_a_fifth_of_the_memory():
     assert packed_bytes < plain_bytes / 2  # the file buffer is in both: the indexes alone shrink ~5x
     summary = make_reader(io.BytesIO(packed)).get_summary()
     assert len(summary.chunk_indexes) == 200 and summary.statistics.message_count == 200 * 33
+
+
+@pytest.mark.parametrize("where", ["router", "process"])
+def test_a_launch_records_on_the_router_s_own_session_or_in_a_process_and_both_verify(tmp_path, where):
+    path = tmp_path / f"{where}.mcap"
+    out = subprocess.run([*SHOAL, "launch", "--fish", "3", "--policy", "classical", "--steps", "60", "--seed", "2",
+                          "--record", str(path), "--record-in", where, "--json"],
+                         capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert out.returncode == 0, out.stderr[-2000:]
+    summary = json.loads(out.stdout)
+    assert ("recorder" in summary["cpu_s"]) == (where == "process")  # in the router, its CPU is the router's
+    rec = read_recording(path)
+    assert rec.metadata["shoal.run"].get("recorded_by") == ("shoal router" if where == "router" else None)
+    assert rec.metadata["shoal.run"]["launched_by"] == "shoal launch"
+    assert verify(path).ok
+    observations = [e for e in rec.entries if e.schema == "shoal.FishObservation"]
+    assert len(observations) == 3 * 60
+    lags_s = [(e.log_time_ns - e.json()["stamp"] * 1e9) / 1e9 for e in observations]
+    assert 0 <= min(lags_s) and max(lags_s) < 1.0  # log_time: when the router had it, after the hub stamped it
+
+
+def test_recording_options_on_a_router_without_record_are_a_one_line_error():
+    out = subprocess.run([*SHOAL, "router", "--meta", "a=b", "--scene-hz", "5"], capture_output=True, text=True,
+                         timeout=60)  # fmt: skip
+    assert out.returncode != 0
+    assert (
+        out.stderr.strip()
+        .splitlines()[-1]
+        .endswith("--meta, --scene-hz only go with --record FILE: the router records nothing without it")
+    )

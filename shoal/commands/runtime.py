@@ -27,6 +27,18 @@ def connect_options(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _record_options(p: argparse.ArgumentParser) -> None:
+    """What to record and how: --keys, --meta, --flush-s, --scene-hz (`shoal record`, `shoal router --record`)."""
+    p.add_argument("--keys", nargs="+", help="key expressions to record (default: NAMESPACE/**)")
+    p.add_argument("--meta", action="append", metavar="KEY=VALUE", help="run metadata, e.g. policy=default")
+    p.add_argument("--flush-s", type=float, help="close a chunk at least this often, s: at most this much is "
+                   "lost if the recorder is killed; each chunk keeps a ~0.5 KB index in memory until the file "
+                   "ends (default: replay.recorder.FLUSH_S, 1 s)")  # fmt: skip
+    p.add_argument("--scene-hz", type=float, help="draw swarm states as the Foxglove scene at most this often "
+                   "per second of log time; every state is recorded raw either way (default: "
+                   "replay.recorder.SCENE_HZ, 30; 0: every state)")  # fmt: skip
+
+
 def _camera_options(p: argparse.ArgumentParser, prefix: str) -> None:
     from simhub.camera import CameraConfig
 
@@ -40,7 +52,7 @@ def add_parsers(sub) -> None:
     """The runtime subcommands."""
     from agents.controller import WATCHDOG_S
     from replay.view import ViewSettings
-    from shoal.launch import LaunchSettings
+    from shoal.launch import RECORD_IN, LaunchSettings
     from simhub.camera import CameraConfig
     from simhub.formation import POOL_CENTRE_CM
     from simhub.hub import ON_LEAVE, OUTPUTS, HubSettings
@@ -54,6 +66,16 @@ def add_parsers(sub) -> None:
     router.add_argument("--listen", action="append", help=f"endpoint, repeatable (default {DEFAULT_ENDPOINT})")
     router.add_argument("--config", help="a Zenoh json5 config file")
     router.add_argument("--multicast", action="store_true", help="turn multicast scouting on (off by default)")
+    router.add_argument(
+        "--record",
+        metavar="FILE",
+        help="also record every message of the swarm to this MCAP file, "
+        "on the router's own session: no extra hop or process (as `shoal record` does otherwise)",
+    )
+    from simhub.wire.keys import DEFAULT_NAMESPACE
+
+    router.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="with --record: the swarm's key prefix")
+    _record_options(router)
     router.set_defaults(func=cmd_router)
 
     h, s = HubSettings(), SwarmSettings()
@@ -107,6 +129,9 @@ def add_parsers(sub) -> None:
     launch.add_argument("--seed", type=int, default=ls["seed"], help=f"seed (default {ls['seed']})")
     launch.add_argument("--listen", help="router endpoint (default: a free loopback port)")
     launch.add_argument("--record", help="record every message to this MCAP file")
+    launch.add_argument("--record-in", choices=RECORD_IN, default=default_of(LaunchSettings, "record_in"),
+                        help="where: on the router's own session (default; no extra hop or process) or in a "
+                        "`shoal record` process")  # fmt: skip
     launch.add_argument("--view", type=int, nargs="?", const=default_of(ViewSettings, "port"), metavar="PORT",
                         help="serve the run live to Foxglove (`shoal view`), on PORT (default %(const)s)")  # fmt: skip
     launch.add_argument(
@@ -157,14 +182,7 @@ def add_parsers(sub) -> None:
 
     record = sub.add_parser("record", help="record every message of the swarm to an MCAP file")
     record.add_argument("-o", "--output", required=True, help="MCAP file to write")
-    record.add_argument("--keys", nargs="+", help="key expressions to record (default: NAMESPACE/**)")
-    record.add_argument("--meta", action="append", metavar="KEY=VALUE", help="run metadata, e.g. policy=default")
-    record.add_argument("--flush-s", type=float, help="close a chunk at least this often, s: at most this much is "
-                        "lost if the recorder is killed; each chunk keeps a ~0.5 KB index in memory until the file "
-                        "ends (default: replay.recorder.FLUSH_S, 1 s)")  # fmt: skip
-    record.add_argument("--scene-hz", type=float, help="draw swarm states as the Foxglove scene at most this often "
-                        "per second of log time; every state is recorded raw either way (default: "
-                        "replay.recorder.SCENE_HZ, 30; 0: every state)")  # fmt: skip
+    _record_options(record)
     connect_options(record)
     record.set_defaults(func=cmd_record)
 
@@ -187,13 +205,43 @@ def add_parsers(sub) -> None:
 
 
 def cmd_router(args: argparse.Namespace) -> int:
-    """Run the embedded Zenoh router."""
+    """Run the embedded Zenoh router (and, with --record, the recorder on its own session)."""
     from shoal.process import stop_event
-    from simhub.wire.router import run_router
+    from simhub.wire.router import router_session, run_router
 
     log_setup()
-    run_router(args.listen, args.config, args.multicast, stop_event())
+    given = [f"--{name.replace('_', '-')}" for name in ("keys", "meta", "flush_s", "scene_hz") if getattr(args, name)]
+    if given and not args.record:
+        raise ShoalError(f"{', '.join(given)} only go with --record FILE: the router records nothing without it")
+    stop = stop_event()
+    if not args.record:
+        run_router(args.listen, args.config, args.multicast, stop)
+        return 0
+    from replay.recorder import limit_malloc_arenas, run_recorder
+
+    flush_s, scene_hz = _recording_rates(args)
+    limit_malloc_arenas()  # before the session's threads start
+    meta = {"recorded_by": "shoal router", **_meta(args.meta)}
+    with router_session(args.listen, args.config, args.multicast) as session:
+        summary = run_recorder(session, args.record, args.namespace, args.keys, meta, stop, flush_s, scene_hz,
+                               ready_line="router and recorder ready")  # fmt: skip
+        print(_recorded_line(summary, args.record), flush=True)
     return 0
+
+
+def _recording_rates(args: argparse.Namespace) -> tuple[float, float]:
+    """--flush-s and --scene-hz, checked, or their defaults."""
+    from replay.recorder import FLUSH_S, SCENE_HZ, check_flush_s, check_scene_hz
+
+    flush_s = check_flush_s(FLUSH_S if args.flush_s is None else args.flush_s)
+    return flush_s, check_scene_hz(SCENE_HZ if args.scene_hz is None else args.scene_hz)
+
+
+def _recorded_line(summary: dict, path: str) -> str:
+    return (
+        f"recorded {summary['messages']} messages ({summary['received']} received, {summary['drawn']} drawn for "
+        f"Foxglove) on {summary['channels']} channels to {path}"
+    )
 
 
 def cmd_hub(args: argparse.Namespace) -> int:
@@ -268,7 +316,8 @@ def cmd_launch(args: argparse.Namespace) -> int:
     heading = ["--heading-noise", str(args.heading_noise)]
     settings = LaunchSettings(
         fish=args.fish, policy=args.policy, mode=args.mode, steps=args.steps, duration_s=args.duration, seed=args.seed,
-        listen=args.listen, record=args.record, radius_cm=args.radius, slots=args.slots, hz=args.hz,
+        listen=args.listen, record=args.record, record_in=args.record_in, radius_cm=args.radius, slots=args.slots,
+        hz=args.hz,
         deadline_s=args.deadline, watchdog_s=args.watchdog, plot=args.plot, source=args.source, secure=args.secure,
         respawn=args.respawn,
         hub_args=["--dynamics", args.dynamics] + (camera + heading if args.source == "tracker" else []),
@@ -348,12 +397,11 @@ SESSION_CLOSE_S = 0.8
 
 def cmd_record(args: argparse.Namespace) -> int:
     """Record every message of the swarm to MCAP until stopped."""
-    from replay.recorder import FLUSH_S, SCENE_HZ, check_flush_s, check_scene_hz, limit_malloc_arenas, run_recorder
+    from replay.recorder import limit_malloc_arenas, run_recorder
     from shoal.process import stop_event
     from simhub.wire.session import client_session
 
-    flush_s = check_flush_s(FLUSH_S if args.flush_s is None else args.flush_s)
-    scene_hz = check_scene_hz(SCENE_HZ if args.scene_hz is None else args.scene_hz)
+    flush_s, scene_hz = _recording_rates(args)
     log_setup()
     limit_malloc_arenas()  # before the session's threads start
     stop = stop_event()
@@ -365,11 +413,7 @@ def cmd_record(args: argparse.Namespace) -> int:
         closed = threading.Thread(target=session.close, daemon=True)
         closed.start()
         closed.join(timeout=SESSION_CLOSE_S)  # the file is finished: a session close that hangs cannot keep it
-    print(
-        f"recorded {summary['messages']} messages ({summary['received']} received, {summary['drawn']} drawn for "
-        f"Foxglove) on {summary['channels']} channels to {args.output}",
-        flush=True,
-    )
+    print(_recorded_line(summary, args.output), flush=True)
     if closed.is_alive():
         logging.getLogger("shoal.record").warning("the Zenoh session did not close in %.1f s: exiting", SESSION_CLOSE_S)
         os._exit(0)
