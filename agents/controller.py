@@ -9,7 +9,6 @@ the liveliness token `fish/{id}/alive`. Imports numpy and zenoh, never torch.
 from __future__ import annotations
 
 import logging
-import queue
 import threading
 import time
 
@@ -70,6 +69,52 @@ def fish_id_in_use(session, keys: Keys, fish_id: int, timeout_s: float = ID_CHEC
     return any(r.ok is not None for r in replies)
 
 
+class Watchdog:
+    """Sends the safe stop when no observation came for `watchdog_s` (a thread of its own, so that the agent's loop
+    can block in Zenoh's receive), and nudges that loop awake once `stop` is set."""
+
+    def __init__(self, session, obs_key: str, publisher, controller: FishController, watchdog_s: float, stop, counts):
+        self.session, self.obs_key, self.publisher, self.controller = session, obs_key, publisher, controller
+        self.watchdog_s, self.stop, self.counts = watchdog_s, stop, counts
+        self.last_obs = time.monotonic()
+        """When the loop last answered an observation (or the watchdog last sent the safe stop)."""
+        self.starving = False
+        self.ended = threading.Event()
+        """Set by the loop when it ends for its own reasons (max_actions); `stop` may be shared and is not touched."""
+        self.thread = threading.Thread(target=self._run, name=f"watchdog-{controller.fish_id}", daemon=True)
+
+    def fed(self) -> None:
+        """The loop answered an observation now."""
+        self.last_obs = time.monotonic()
+        if self.starving:
+            log.info("fish %d: observations are back at step %d", self.controller.fish_id, self.controller.last_step)
+            self.starving = False
+
+    def _run(self) -> None:
+        import zenoh
+
+        fish = self.controller.fish_id
+        while not self.stop.wait(max(0.0, min(self.last_obs + self.watchdog_s - time.monotonic(), 0.2))):
+            if self.ended.is_set():
+                return
+            if time.monotonic() - self.last_obs < self.watchdog_s:
+                continue
+            if not self.starving:
+                log.warning("fish %d: no observation for %.2f s; sending the safe stop", fish, self.watchdog_s)
+                self.starving = True
+            self.publisher.put(self.controller.safe_action().encode())
+            self.counts["safe_actions"] += 1
+            self.last_obs = time.monotonic()  # the next safe stop one watchdog period later
+        # wake the loop from its receive: an empty sample on its own key that never leaves this session
+        self.session.put(self.obs_key, WAKE, allowed_destination=zenoh.Locality.SESSION_LOCAL)
+
+
+WAKE = b""
+"""The watchdog's nudge to its own agent's loop (an observation is never empty)."""
+OBS_QUEUE = 64
+"""Observations the agent's Zenoh FIFO channel holds; the loop answers only the newest of those waiting."""
+
+
 def run_agent(
     session,
     fish_id: int,
@@ -79,7 +124,10 @@ def run_agent(
     stop: threading.Event | None = None,
     max_actions: int | None = None,
 ) -> dict:
-    """Control fish `fish_id` over `session` until `stop` is set; returns counts of what happened."""
+    """Control fish `fish_id` over `session` until `stop` is set; returns counts of what happened.
+
+    The loop blocks in Zenoh's own receive (a FIFO channel, the GIL released): an observation wakes it directly,
+    with no Python callback thread to hand it over; the watchdog runs beside it (`Watchdog`)."""
     import zenoh
 
     if not watchdog_s > 0:
@@ -90,38 +138,26 @@ def run_agent(
     rejects = RejectLog(log)
     if fish_id_in_use(session, keys, controller.fish_id):
         raise ShoalError(f"fish id {fish_id} is already in use in namespace {namespace!r}: choose another --id")
-    inbox: queue.SimpleQueue = queue.SimpleQueue()
     obs_key = keys.obs(fish_id)
     publisher = session.declare_publisher(
         keys.action(fish_id), express=True, congestion_control=zenoh.CongestionControl.BLOCK
     )
-    subscriber = session.declare_subscriber(obs_key, lambda sample: inbox.put(sample.payload.to_bytes()))
+    subscriber = session.declare_subscriber(obs_key, zenoh.handlers.FifoChannel(OBS_QUEUE))
     token = session.liveliness().declare_token(keys.alive(fish_id))
+    counts = {"actions": 0, "safe_actions": 0}
+    watchdog = Watchdog(session, obs_key, publisher, controller, watchdog_s, stop, counts)
     log.info("fish %d ready: %s -> %s, watchdog %.2f s", fish_id, obs_key, keys.action(fish_id), watchdog_s)
     print(f"agent {fish_id} ready", flush=True)
-    counts = {"actions": 0, "safe_actions": 0}
-    last_obs = time.monotonic()
-    starving = False
+    watchdog.thread.start()
     try:
         while not stop.is_set():
-            timeout = max(0.0, last_obs + watchdog_s - time.monotonic())
-            try:
-                payload = inbox.get(timeout=min(timeout, 0.2))
-            except queue.Empty:
-                if time.monotonic() - last_obs >= watchdog_s:
-                    if not starving:
-                        log.warning("fish %d: no observation for %.2f s; sending the safe stop", fish_id, watchdog_s)
-                        starving = True
-                    publisher.put(controller.safe_action().encode())
-                    counts["safe_actions"] += 1
-                    last_obs = time.monotonic()  # the next safe stop one watchdog period later
+            payload = subscriber.recv().payload.to_bytes()
+            while (newer := subscriber.try_recv()) is not None:  # answer only the newest observation waiting
+                if payload != WAKE:
+                    counts["superseded"] = counts.get("superseded", 0) + 1
+                payload = newer.payload.to_bytes()
+            if payload == WAKE:
                 continue
-            while True:  # answer only the newest observation if several are waiting
-                try:
-                    payload = inbox.get_nowait()
-                except queue.Empty:
-                    break
-                counts["superseded"] = counts.get("superseded", 0) + 1
             try:
                 action = controller.on_observation(FishObservation.decode(payload))
             except MessageError as e:
@@ -129,16 +165,15 @@ def run_agent(
                 continue
             publisher.put(action.encode())
             counts["actions"] += 1
+            watchdog.fed()
             if counts["actions"] == 1:  # start-up ends here: imports, policy, session, waiting for the first step
                 counts["cpu_s_startup"] = round(time.process_time(), 4)
                 print(f"agent {fish_id} first action: cpu_s {counts['cpu_s_startup']:.4f}\n", end="", flush=True)
-            last_obs = time.monotonic()
-            if starving:
-                log.info("fish %d: observations are back at step %d", fish_id, controller.last_step)
-                starving = False
             if max_actions is not None and counts["actions"] >= max_actions:
                 break
     finally:
+        watchdog.ended.set()
+        watchdog.thread.join(timeout=1.0)
         token.undeclare()
         subscriber.undeclare()
         publisher.undeclare()

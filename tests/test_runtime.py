@@ -253,3 +253,38 @@ def test_children_die_with_a_killed_launcher():
     launcher.kill()
     launcher.wait()
     wait_until(lambda: not any(_alive(c) for c in children), 15, "the children to die with their launcher")
+
+
+def test_the_agent_loop_answers_the_newest_observation_and_a_stop_wakes_it_at_once(procs, router):
+    """run_agent blocks in Zenoh's receive: the watchdog thread sends the safe stop and nudges it awake on stop."""
+    from agents import ClassicalController
+    from agents.controller import run_agent
+    from simhub.observation import OBS_LAYOUT_VERSION, OBS_SIZE
+
+    stop, result = threading.Event(), {}
+    with client_session(router, "test agent") as agent_session, client_session(router, "test") as session:
+        actions = Watch(session, KEYS.action(5), FishAction)
+        loop = threading.Thread(
+            target=lambda: result.update(run_agent(agent_session, 5, ClassicalController(), watchdog_s=0.3, stop=stop))
+        )
+        loop.start()
+        safe = actions.wait(lambda a: a.source == "watchdog", timeout=10)  # no observation yet: the safe stop
+        assert safe.step == -1
+        pub = session.declare_publisher(KEYS.obs(5))
+        obs = [0.0] * OBS_SIZE
+        for step in range(3):
+            pub.put(FishObservation(5, step, time.time(), OBS_LAYOUT_VERSION, obs, [6, 7]).encode())
+        answered = actions.wait(lambda a: a.source == "policy" and a.step == 2)
+        assert answered.fish == 5
+        time.sleep(0.5)  # idle again: the watchdog takes over, and keeps to its period
+        stopped = time.monotonic()
+        stop.set()
+        loop.join(timeout=5)
+        took = time.monotonic() - stopped
+        pub.undeclare()
+        actions.sub.undeclare()
+    assert not loop.is_alive() and took < 0.5, f"stopped after {took:.2f} s"
+    steps = [a.step for a in actions.items if a.source == "policy"]
+    assert steps[-1] == 2 and steps == sorted(set(steps))  # each answered once, in order; some may be superseded
+    assert result["actions"] == len(steps) and result["actions"] + result.get("superseded", 0) == 3
+    assert result["safe_actions"] >= 2 and result["rejected"] == {}
