@@ -284,9 +284,9 @@ class Recorder:
         return n
 
     def finish(self, subscribers=()) -> dict:
-        """Write what is left, the hub metadata and the summary; close the file. Returns the counts."""
-        while self.drain(subscribers):
-            pass
+        """Write what is left (one pass: a swarm that goes on publishing cannot keep the file open), the hub metadata
+        and the summary; close the file. Returns the counts."""
+        self.drain(subscribers)
         if self._last_status is not None:
             try:
                 status = json.loads(self._last_status)

@@ -4,6 +4,7 @@ import io
 import json
 import signal
 import subprocess
+import threading
 import time
 import tracemalloc
 from pathlib import Path
@@ -11,7 +12,7 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
-from procs import SHOAL, free_endpoint
+from procs import SHOAL, free_endpoint, wait_until
 
 from replay.recorder import SHUTDOWN_S, PackedChunkIndex, Recorder, limit_malloc_arenas, pack_chunk_indexes
 from replay.recording import read_recording
@@ -140,3 +141,38 @@ def test_recording_options_on_a_router_without_record_are_a_one_line_error():
         .splitlines()[-1]
         .endswith("--meta, --scene-hz only go with --record FILE: the router records nothing without it")
     )
+
+
+def test_sigterm_finishes_the_file_within_the_deadline_while_the_swarm_goes_on_publishing(procs, tmp_path):
+    from simhub.wire.session import client_session
+
+    endpoint = free_endpoint()
+    assert procs("router", "--listen", endpoint).ready.wait(15)
+    path = tmp_path / "busy.mcap"
+    recorder = procs("record", "-o", str(path), "--connect", endpoint)
+    assert recorder.ready.wait(15)
+    flooding, sent = threading.Event(), [0]
+    payload = read_recording(GOLDEN).of_type("shoal.SwarmState")[0]
+
+    def flood() -> None:
+        with client_session(endpoint, "flood") as session:
+            pub = session.declare_publisher("shoal/swarm/state")
+            data = json.dumps(payload).encode()
+            while not flooding.is_set():
+                pub.put(data)
+                sent[0] += 1
+            pub.undeclare()
+
+    thread = threading.Thread(target=flood)
+    thread.start()
+    try:
+        wait_until(lambda: sent[0] > 2000, 20, "the flood to start")
+        signalled = time.monotonic()
+        recorder.popen.send_signal(signal.SIGTERM)
+        assert recorder.popen.wait(20) == 0
+        took = time.monotonic() - signalled
+    finally:
+        flooding.set()
+        thread.join(10)
+    assert took < SHUTDOWN_S + 1.5, f"exited {took:.2f} s after SIGTERM with messages still arriving"
+    assert len(read_recording(path).of_type("shoal.SwarmState")) > 0  # whole: footer and summary written
