@@ -69,6 +69,12 @@ def fish_id_in_use(session, keys: Keys, fish_id: int, timeout_s: float = ID_CHEC
     return any(r.ok is not None for r in replies)
 
 
+WAKE = b""
+"""The watchdog's nudge to its own agent's loop (an observation is never empty)."""
+OBS_QUEUE = 64
+"""Observations the agent's Zenoh FIFO channel holds; the loop answers only the newest of those waiting."""
+
+
 class Watchdog:
     """Sends the safe stop when no observation came for `watchdog_s` (a thread of its own, so that the agent's loop
     can block in Zenoh's receive), and nudges that loop awake once `stop` is set."""
@@ -107,12 +113,6 @@ class Watchdog:
             self.last_obs = time.monotonic()  # the next safe stop one watchdog period later
         # wake the loop from its receive: an empty sample on its own key that never leaves this session
         self.session.put(self.obs_key, WAKE, allowed_destination=zenoh.Locality.SESSION_LOCAL)
-
-
-WAKE = b""
-"""The watchdog's nudge to its own agent's loop (an observation is never empty)."""
-OBS_QUEUE = 64
-"""Observations the agent's Zenoh FIFO channel holds; the loop answers only the newest of those waiting."""
 
 
 def run_agent(

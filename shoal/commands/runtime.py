@@ -58,6 +58,7 @@ def add_parsers(sub) -> None:
     from simhub.hub import ON_LEAVE, OUTPUTS, HubSettings
     from simhub.render import VideoSettings
     from simhub.swarm import SwarmSettings
+    from simhub.wire.keys import DEFAULT_NAMESPACE
     from simhub.wire.messages import MODES
     from simhub.wire.session import DEFAULT_ENDPOINT, DEFAULT_TLS_ENDPOINT
     from tracker.config import TrackerConfig
@@ -72,8 +73,6 @@ def add_parsers(sub) -> None:
         help="also record every message of the swarm to this MCAP file, "
         "on the router's own session: no extra hop or process (as `shoal record` does otherwise)",
     )
-    from simhub.wire.keys import DEFAULT_NAMESPACE
-
     router.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="with --record: the swarm's key prefix")
     _record_options(router)
     router.set_defaults(func=cmd_router)
