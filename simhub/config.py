@@ -24,6 +24,7 @@ DIRECTIONS = ("ccw", "cw")
 START_ORDERS = ("slot", "random")
 SLOT_SAMPLING = ("fixed", "random_arcs")
 REWARD_SOURCES = ("observed", "true")
+REWARD_NEIGHBOURS = ("same", "nearest", "ring")
 
 
 @dataclass(frozen=True)
@@ -112,6 +113,9 @@ class TaskConfig:
     """'nearest': the two closest fish, as in the paper; 'ring': the slot neighbours ahead and behind."""
     reward_from: str = "observed"
     """Reward computed from the observation ('observed', as the paper) or from true poses."""
+    reward_neighbours: str = "same"
+    """With reward_from 'true': whose gaps the reward counts, 'same' as the observation's neighbours (the paper),
+    or 'nearest' or 'ring' (the slot neighbours: a swapped pair costs reward though the fish do not see it)."""
     tracking_weight: float = 1.0
     """w in r_i = -w |d_i| - sum_j |d_ij - d_hat_ij| (the paper: 1; simhub.observation.reward says why to raise it)."""
     proximity_weight: float = 0.0
@@ -158,6 +162,12 @@ class TaskConfig:
         require_choice("direction", self.direction, DIRECTIONS)
         require_choice("neighbours", self.neighbours, NEIGHBOURS)
         require_choice("reward_from", self.reward_from, REWARD_SOURCES)
+        require_choice("reward_neighbours", self.reward_neighbours, REWARD_NEIGHBOURS)
+        if self.reward_neighbours not in ("same", self.neighbours) and self.reward_from != "true":
+            raise ShoalError(
+                f"reward_neighbours {self.reward_neighbours!r} needs reward_from 'true' (an observation names only "
+                f"its own neighbours), got reward_from {self.reward_from!r}"
+            )
         require_choice("start_order", self.start_order, START_ORDERS)
         require_choice("slot_sampling", self.slot_sampling, SLOT_SAMPLING)
         require_positive("min_arc_rad", self.min_arc_rad)

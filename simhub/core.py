@@ -17,6 +17,7 @@ arithmetic on the same operands as one fish at a time: a batch equals its single
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import NamedTuple
 
 import numpy as np
@@ -179,6 +180,9 @@ class Pool:
         self.radius_cm = np.full(self.n_envs, formation.radius_cm if formation else np.nan)
         self.observer = FormationObserver.of(self.centre_cm, self.radius_cm, self.slot_angles_rad, self.task)
         """The formation's observation inputs (d_hat_ij, ring order): known before the first reset if it is fixed."""
+        self.reward_observer = self._reward_observer()
+        """The observer whose values the reward is computed from (true poses), if its neighbours are not the
+        observation's (TaskConfig.reward_neighbours); else None."""
         self.seeds = np.asarray(seed, dtype=np.uint64) + np.arange(self.n_envs, dtype=np.uint64)
         self.episode = np.zeros(self.n_envs, dtype=np.uint64)
         self.step_count = np.zeros(self.n_envs, dtype=np.int64)
@@ -221,6 +225,14 @@ class Pool:
 
     def _refresh_formation(self) -> None:
         self.observer = FormationObserver.of(self.centre_cm, self.radius_cm, self.slot_angles_rad, self.task)
+        self.reward_observer = self._reward_observer()
+
+    def _reward_observer(self) -> FormationObserver | None:
+        rule = self.task.reward_neighbours
+        if rule in ("same", self.task.neighbours):
+            return None
+        task = replace(self.task, neighbours=rule)
+        return FormationObserver.of(self.centre_cm, self.radius_cm, self.slot_angles_rad, task)
 
     @property
     def expected_cm(self) -> np.ndarray:
@@ -371,7 +383,7 @@ class Pool:
         self.step_count += 1
         planes = self._observe(poses, (drawn, row + 1) if row + 1 < len(drawn.rows) else None)
         if self.task.reward_from == "true":
-            planes = self.observer.observe_planes(poses)[0]
+            planes = (self.reward_observer or self.observer).observe_planes(poses)[0]
         task = self.task
         r = reward_of_planes(planes, task.tracking_weight, task.proximity_weight, task.proximity_cm)
         return StepResult(self.obs, r, self.step_count >= task.episode_steps)

@@ -86,11 +86,14 @@ def run_episodes(
 ) -> list[EpisodeResult]:
     """Run `policy` in `episodes` pools at once (episode e seeded seed + e) from the paper's random start.
 
-    R_C ~ U(60, 90) per episode unless `radius_cm` is given.
+    R_C ~ U(60, 90) per episode unless `radius_cm` is given. Without `task`, the policy's own neighbour rule
+    (a policy file's meta 'neighbours', else the paper's 'nearest') picks whom each fish observes.
     """
     if isinstance(steps, bool) or int(steps) != steps or steps < 1:
         raise ShoalError(f"steps must be an integer >= 1, got {steps!r}")
     formation = None if radius_cm is None else Formation.make(n_fish, radius_cm, slots)
+    if task is None:
+        task = TaskConfig(neighbours=getattr(policy, "meta", {}).get("neighbours", "nearest"))
     pool = Pool(n_fish, n_envs=episodes, seed=seed, model=model, task=task, formation=formation, slots=slots)
     obs = pool.reset()
     policy.reset()  # a stateful policy (an on-board filter) starts each evaluation afresh

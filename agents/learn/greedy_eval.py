@@ -95,7 +95,7 @@ def case_episodes(n_fish: int, episodes: int, fish_episodes: int) -> int:
 
 def evaluate_weights(weights: PolicyWeights, settings, model: ModelConfig | None = None) -> GreedyEvaluation:
     """An exported network, run with numpy as the robot runs it, on the selection cases of TrainSettings `settings`."""
-    meta = {"stream_rule": settings.stream_rule, "obs_smoothing": settings.obs_smoothing}
+    meta = {"stream_rule": settings.stream_rule, **settings.runtime_meta()}
     policy = NumpyPolicy(weights, meta)
     return evaluate_policy(
         policy, settings.select_seed, model, settings.select_episodes, settings.select_steps,

@@ -60,6 +60,11 @@ class TrainSettings:
     """Fraction of episodes whose fish start bunched in one sector of 5 to 60 degrees (crowded starts)."""
     unordered_start_fraction: float = 0.0
     """Fraction of episodes whose fish start in any cyclic order, not their slots' (they must pass to recover)."""
+    reward_neighbours: str = "same"
+    """Whose gaps the reward counts (simhub.TaskConfig): 'same' as the observation's, or 'ring' (slot neighbours)."""
+    neighbours: str = "nearest"
+    """Whom each fish observes (simhub.TaskConfig): 'nearest', the two closest fish (the paper), or 'ring', its
+    slot neighbours ahead and behind (a documented variant; the policy file records it and evaluation follows it)."""
     dynamics: str = "table"
     """Fish model dynamics: 'table', 'cpg', 'reference', 'reference-b' or 'learned:MODEL' (simhub.dynamics)."""
     motion_noise_direction: str = "uniform"
@@ -145,6 +150,10 @@ class TrainSettings:
         """The fish model these settings train in."""
         return ModelConfig(dynamics=self.dynamics, motion_noise_direction=self.motion_noise_direction)
 
+    def runtime_meta(self) -> dict:
+        """What a policy file records for the policy to run as trained: its on-board filter and neighbour rule."""
+        return {"obs_smoothing": self.obs_smoothing, "neighbours": self.neighbours}
+
     def task(self) -> TaskConfig:
         """The training task these settings describe."""
         import math
@@ -164,6 +173,8 @@ class TrainSettings:
             wide_offset_range_cm=(-self.wide_offset_cm, self.wide_offset_cm),
             bunched_start_fraction=self.bunched_start_fraction,
             unordered_start_fraction=self.unordered_start_fraction,
+            neighbours=self.neighbours,
+            reward_neighbours=self.reward_neighbours,
         )
 
 

@@ -68,6 +68,7 @@ def _epsilon(config, env_steps: int, total_env_steps: int) -> float:
 RESUME_KEYS = (
     "algo", "n_fish", "mixed_fish", "seed", "n_envs", "slot_sampling", "dynamics", "reward_from", "obs_smoothing",
     "action_repeat", "tracking_weight", "proximity_weight", "proximity_cm", "stream_rule", "episode_steps",
+    "neighbours", "reward_neighbours",
 )  # fmt: skip
 
 
@@ -349,7 +350,7 @@ class Trainer:
         s = self.settings
         path.parent.mkdir(parents=True, exist_ok=True)
         extra = {"name": f"{s.algo}-seed{s.seed}", "training": asdict(s), "episodes": episodes,
-                 "trained_episodes": self.episodes_done, "obs_smoothing": s.obs_smoothing}  # fmt: skip
+                 "trained_episodes": self.episodes_done, **s.runtime_meta()}  # fmt: skip
         return save_policy(path, weights, s.algo, extra=extra, stream_rule=s.stream_rule)
 
     def _finish(self, wall_s: float) -> TrainResult:
