@@ -38,6 +38,8 @@ class FishController:
             raise ShoalError(f"fish id must be an integer >= 0, got {fish_id!r}")
         self.fish_id = int(fish_id)
         self.policy = policy
+        self._act_one = getattr(policy, "act_one", None)
+        """One observation's action from its values (`NumpyPolicy.act_one`), where the policy has it."""
         self.last_step = -1
 
     def on_observation(self, msg: FishObservation) -> FishAction:
@@ -51,11 +53,12 @@ class FishController:
                 raise MessageError("stale", f"step {msg.step} after step {self.last_step}")
             self.policy.reset()  # step 0 again: a new run started, a stateful policy starts afresh
         self.last_step = msg.step
-        obs = np.asarray(msg.values, dtype=np.float64)[None, :]
-        if self.policy.takes_fish_ids:  # e.g. a learned policy picks its stream by id
-            action = int(self.policy.act(obs, fish_ids=[self.fish_id])[0])
+        if self._act_one is not None:  # a policy file: the values as they came, numpy only in the network
+            action = self._act_one(msg.values, self.fish_id)
         else:
-            action = int(self.policy.act(obs)[0])
+            obs = np.asarray(msg.values, dtype=np.float64)[None, :]
+            ids = {"fish_ids": [self.fish_id]} if self.policy.takes_fish_ids else {}  # a learned policy's stream
+            action = int(self.policy.act(obs, **ids)[0])
         return FishAction(self.fish_id, msg.step, time.time(), action, cpg_parameters(action), "policy")
 
     def safe_action(self) -> FishAction:

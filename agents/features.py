@@ -12,6 +12,9 @@ so that a neighbour straight behind is not split across the -pi/pi seam. Clipped
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
+
 import numpy as np
 
 FEATURE_VERSION = 1
@@ -42,3 +45,19 @@ def features(obs: np.ndarray) -> np.ndarray:
     out = np.empty(x.shape, dtype=np.float32)
     out[..., _FEATURE_OF_COLUMN] = x
     return out
+
+
+def features_one(values: Sequence[float]) -> np.ndarray:
+    """One fish's 11 observation values (a list, as decoded off the wire) to its (1, 13) float32 network input: the
+    same bits as `features`, in plain Python floats and one numpy call.
+
+    A fish process computes one observation at a time, and among 100 such processes on two cores each call runs
+    with cold caches, where every numpy call costs about 10 us: `features` took 110 us there, this about 38.
+    The arithmetic is the same IEEE double arithmetic; math.cos and math.sin are the C library's, which numpy's
+    float64 cos and sin use where they have no SIMD loop of their own (tests compare the two on random inputs).
+    """
+    v = values
+    lo, hi = -_CLIP, _CLIP
+    raw = (v[0], v[1], v[2] / 10.0, (v[3] - v[9]) / 10.0, (v[4] - v[10]) / 10.0, v[5], v[6],
+           math.cos(v[7]), math.sin(v[7]), math.cos(v[8]), math.sin(v[8]), v[9] / 100.0, v[10] / 100.0)  # fmt: skip
+    return np.array([[hi if a > hi else lo if a < lo else a for a in raw]], dtype=np.float32)

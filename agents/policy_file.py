@@ -13,13 +13,14 @@ Heads: 'q' (streams give Q), 'dueling' (Q = V + A - mean(A), C2VDN), 'actor' (st
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import ClassVar
 
 import numpy as np
 
-from agents.features import FEATURE_VERSION, features
+from agents.features import FEATURE_VERSION, features, features_one
 from agents.obs_filter import ObservationFilter
 from simhub.actions import DELTA_ALPHA_TABLE_RAD, DELTA_P_CM, N_ACTIONS
 from simhub.errors import ShoalError
@@ -189,20 +190,33 @@ class NumpyPolicy:
         obs = np.asarray(obs)
         if self._fused is not None and obs.size <= FUSED_MAX_FISH * len(OBS_FIELDS):
             obs, _ = self._checked(obs, fish_ids)
-            x = features(obs)  # float32: matmul casts it to float64 exactly, as astype would
-            (w, b), *hidden, (w_last, b_last) = self._fused
-            h = x @ w
-            h += b
-            h = h.reshape(*x.shape[:-1], self.weights.n_streams, -1)  # (..., N, S, hidden)
-            for w, b in hidden:
-                np.maximum(h, 0.0, out=h)
-                h = _vecmat(h, w)
-                h += b
-            np.maximum(h, 0.0, out=h)
-            q = h.reshape(*x.shape[:-1], -1) @ w_last
-            q += b_last
-            return q.argmax(axis=-1)
+            return self._fused_greedy(features(obs))  # float32: matmul casts it to float64 exactly, as astype would
         return self._scores(obs, fish_ids, with_value=False).argmax(axis=-1)
+
+    def act_one(self, values: Sequence[float], fish_id: int) -> int:
+        """One fish's greedy action from its 11 observation values, as a fish process asks for it: the action `act`
+        gives on [values], with its features from `features_one` (no numpy until the network) when the policy has
+        no on-board filter and fuses its streams ('mean'), else through `act`."""
+        if len(values) != len(OBS_FIELDS):
+            raise ShoalError(f"an observation has {len(OBS_FIELDS)} values, got {len(values)}")
+        if self._fused is None or self.obs_filter is not None:
+            return int(self.act(np.asarray(values, dtype=np.float64)[None, :], fish_ids=[fish_id])[0])
+        return int(self._fused_greedy(features_one(values))[0])
+
+    def _fused_greedy(self, x: np.ndarray) -> np.ndarray:
+        """(..., N) greedy actions of features (..., N, 13) through `_fused_mean_streams`' network."""
+        (w, b), *hidden, (w_last, b_last) = self._fused
+        h = x @ w
+        h += b
+        h = h.reshape(*x.shape[:-1], self.weights.n_streams, -1)  # (..., N, S, hidden)
+        for w, b in hidden:
+            np.maximum(h, 0.0, out=h)
+            h = _vecmat(h, w)
+            h += b
+        np.maximum(h, 0.0, out=h)
+        q = h.reshape(*x.shape[:-1], -1) @ w_last
+        q += b_last
+        return q.argmax(axis=-1)
 
     def reset(self) -> None:
         """Forget the filter's history (a new episode)."""

@@ -6,7 +6,7 @@
 One router process (eclipse-zenoh in router mode, configured as `shoal router` configures it),
 one "hub" process and N "echo" processes, every one a separate interpreter that imports zenoh
 and the standard library only. Each step the hub publishes fish i's observation on
-`shoal/fish/{i}/obs` (express, congestion control BLOCK, as simhub/hub.py), waits for N
+`shoal/fish/{i}/obs` (batched, not express, congestion control BLOCK, as simhub/hub.py), waits for N
 answers on `shoal/fish/*/action` (a callback hands each to the main thread) and publishes the
 swarm state on `shoal/swarm/state` (BLOCK); it publishes a hub status once a second and waits
 for the echoes' liveliness tokens `shoal/fish/{i}/alive` before the first step. Each echo does
@@ -41,9 +41,14 @@ DEADLINE_S = 1.0
 """How long the hub waits for a step's answers (shoal hub's --deadline default)."""
 STATUS_PERIOD_S = 1.0
 """The hub's status period (simhub.hub.STATUS_PERIOD_S)."""
+REALTIME_CATCH_UP = 0.5
+"""Realtime: a step started later than this fraction of a period counts as late (simhub.hub.REALTIME_CATCH_UP)."""
 STARTING_AT_ONCE = 4
 """Echoes started together before waiting for one to be ready (as shoal.launch starts agents)."""
 CONNECT_TIMEOUT_MS = 5000
+OBS_EXPRESS = False
+"""Whether the hub's observations are express (simhub.wire.session.OBSERVATIONS_EXPRESS; tests/test_floor.py
+checks that the two agree)."""
 
 
 # --- the children: zenoh and the standard library only ------------------------------------
@@ -128,8 +133,9 @@ def serve_echo(endpoint: str, fish: int, payloads: dict) -> None:
             pub.undeclare()
 
 
-def serve_hub(endpoint: str, n: int, steps: int, payloads: dict) -> None:
-    """The hub's stand-in: wait for n tokens, run `steps` lockstep steps, print the step times as JSON."""
+def serve_hub(endpoint: str, n: int, steps: int, payloads: dict, hz: float = 0.0) -> None:
+    """The hub's stand-in: wait for n tokens, run `steps` lockstep steps (or realtime ones at `hz`), print the step
+    times as JSON."""
     import zenoh
 
     _stop_event()
@@ -141,7 +147,7 @@ def serve_hub(endpoint: str, n: int, steps: int, payloads: dict) -> None:
     with zenoh.open(_config("client", endpoint)) as session:
         put_kind = zenoh.SampleKind.PUT
         obs_pubs = [
-            session.declare_publisher(f"{NAMESPACE}/fish/{i}/obs", express=True, congestion_control=block)
+            session.declare_publisher(f"{NAMESPACE}/fish/{i}/obs", express=OBS_EXPRESS, congestion_control=block)
             for i in range(n)
         ]
         state_pub = session.declare_publisher(f"{NAMESPACE}/swarm/state", congestion_control=block)
@@ -160,10 +166,33 @@ def serve_hub(endpoint: str, n: int, steps: int, payloads: dict) -> None:
         print("measuring", flush=True)
         sys.stdin.readline()  # the parent has read every process's CPU
         times, missed, last_status = [], 0, 0.0
+        late, answered = 0, 0
+        period, next_tick = (1.0 / hz if hz else 0.0), time.monotonic()
         for _ in range(steps):
             if time.monotonic() - last_status > STATUS_PERIOD_S:
                 status_pub.put(status)
                 last_status = time.monotonic()
+            if hz:  # as simhub.hub's realtime loop: due at the tick, late past half a period, no catching up
+                now = time.monotonic()
+                if now < next_tick:
+                    time.sleep(next_tick - now)
+                    now = time.monotonic()
+                late += now - next_tick > REALTIME_CATCH_UP * period
+                next_tick += period
+                if next_tick < now - period:
+                    next_tick = now + period
+                t0 = time.perf_counter()
+                while True:  # the answers that came since the last tick
+                    try:
+                        answers.get_nowait()
+                    except queue.Empty:
+                        break
+                    answered += 1
+                state_pub.put(state)
+                for pub, payload in zip(obs_pubs, obs, strict=True):
+                    pub.put(payload)
+                times.append(time.perf_counter() - t0)
+                continue
             t0 = time.perf_counter()
             for pub, payload in zip(obs_pubs, obs, strict=True):
                 pub.put(payload)
@@ -181,7 +210,7 @@ def serve_hub(endpoint: str, n: int, steps: int, payloads: dict) -> None:
         sys.stdin.readline()
         for sub in subs:
             sub.undeclare()
-    print(json.dumps({"step_s": times, "missed": missed}), flush=True)
+    print(json.dumps({"step_s": times, "missed": missed, "late": late, "answered": answered}), flush=True)
 
 
 # --- the parent -----------------------------------------------------------------------------
@@ -300,8 +329,9 @@ class FloorProc:
             self.popen.wait()
 
 
-def run_floor(n: int, steps: int = 300, payloads: dict | None = None) -> dict:
-    """One floor run of n echoes and `steps` lockstep steps: step time, CPU per message, payload sizes."""
+def run_floor(n: int, steps: int = 300, payloads: dict | None = None, hz: float = 0.0) -> dict:
+    """One floor run of n echoes and `steps` lockstep steps (realtime ones at `hz`): step time, CPU per message,
+    payload sizes (and late steps)."""
     import numpy as np
 
     payloads = payloads or runtime_payloads(n)
@@ -315,7 +345,7 @@ def run_floor(n: int, steps: int = 300, payloads: dict | None = None) -> dict:
             router = FloorProc("router", *common)
             procs.append(router)
             router.wait_ready()
-            hub = FloorProc("hub", *common, "--n", str(n), "--steps", str(steps))
+            hub = FloorProc("hub", *common, "--n", str(n), "--steps", str(steps), "--hz", str(hz))
             procs.append(hub)
             hub.wait_ready()
             echoes: list[FloorProc] = []
@@ -350,6 +380,10 @@ def run_floor(n: int, steps: int = 300, payloads: dict | None = None) -> dict:
         "step_median_ms": float(np.median(times_ms)),
         "step_p99_ms": float(np.percentile(times_ms, 99)),
         "missed_answers": result["missed"],
+        "hz": hz,
+        "late_steps": result["late"],
+        "late_fraction": result["late"] / steps,
+        "answers_per_step": result["answered"] / steps if hz else float(n),
         "payload_bytes": {
             "obs": int(np.median([len(p) for p in payloads["obs"]])),
             "action": int(np.median([len(p) for p in payloads["action"]])),
@@ -431,6 +465,7 @@ def main() -> None:
     parser.add_argument("--endpoint", help=argparse.SUPPRESS)
     parser.add_argument("--payloads", help=argparse.SUPPRESS)
     parser.add_argument("--n", type=int, help=argparse.SUPPRESS)
+    parser.add_argument("--hz", type=float, default=0.0, help=argparse.SUPPRESS)
     parser.add_argument("--id", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.role:
@@ -439,7 +474,7 @@ def main() -> None:
         if args.role == "router":
             serve_router(args.endpoint)
         elif args.role == "hub":
-            serve_hub(args.endpoint, args.n, args.steps, payloads)
+            serve_hub(args.endpoint, args.n, args.steps, payloads, args.hz)
         else:
             serve_echo(args.endpoint, args.id, payloads)
         return

@@ -1,6 +1,6 @@
 """The hot paths of issue 15: one agent's decode, act and encode per observation, and the hub's B = 1 step.
 
-    python benchmarks/bench_hot_paths.py [--calls 3000] [--steps 2000] [--repeats 5]
+    python benchmarks/bench_hot_paths.py [--calls 3000] [--steps 2000] [--repeats 5] [--sweep-mb 256]
     python benchmarks/bench_hot_paths.py --against DIR [DIR ...] [--rounds 3]   (before/after, alternated)
 
 Medians of many repetitions, in microseconds. The agent's part replays observations of a real
@@ -39,8 +39,11 @@ ROOT = Path(__file__).resolve().parents[1]
 STEP_CASES = [(3, "table"), (3, "cpg"), (10, "table"), (10, "cpg")]
 
 
-def agent_split_us(policy_name: str, calls: int) -> dict[str, float]:
-    """Median us of decode, act (the controller's whole on_observation) and encode, per observation."""
+def agent_split_us(policy_name: str, calls: int, sweep_mb: int = 0) -> dict[str, float]:
+    """Median us of decode, act (the controller's whole on_observation) and encode, per observation; with
+    `sweep_mb`, each observation after a sweep through that many MB (cold caches, as for one agent of 100 on two
+    cores, where a sweep of 256 MB reproduces the per-part costs measured inside such a run), timed in the
+    thread's CPU time."""
     policy = load_policy(policy_name)
     pool = Pool(3, seed=0)
     pool.reset()
@@ -50,8 +53,11 @@ def agent_split_us(policy_name: str, calls: int) -> dict[str, float]:
         pool.step(policy.act(pool.obs[0], fish_ids=[0, 1, 2])[None, :])
     controller = FishController(0, policy)
     times = np.empty((calls, 3))
-    clock = time.perf_counter
+    clock = time.thread_time if sweep_mb else time.perf_counter  # cold: CPU time, not the waits between
+    sweep = np.ones(sweep_mb * 2**20 // 8) if sweep_mb else None
     for k, payload in enumerate(payloads):
+        if sweep is not None:
+            sweep += 1.0
         t0 = clock()
         msg = FishObservation.decode(payload)
         t1 = clock()
@@ -95,6 +101,10 @@ def measure(args: argparse.Namespace) -> dict:
     """Every figure of one run."""
     figures = agent_split_us(args.policy, args.calls)
     figures["decode + act + encode"] = sum(figures.values())
+    if args.sweep_mb:
+        cold = agent_split_us(args.policy, min(args.calls, 300), args.sweep_mb)
+        figures.update({f"{key}, cold": value for key, value in cold.items()})
+        figures["decode + act + encode, cold"] = sum(cold.values())
     figures["policy.act"] = policy_act_us(args.policy, args.calls)
     for n_fish, dynamics in STEP_CASES:
         figures[f"step N={n_fish} {dynamics}"] = pool_step_us(n_fish, dynamics, args.steps, args.repeats)
@@ -104,7 +114,7 @@ def measure(args: argparse.Namespace) -> dict:
 def against(args: argparse.Namespace) -> None:
     """Run `measure` on the trees of args.against and on this one, alternately, and print the medians of each."""
     child = [sys.executable, __file__, "--json", "--calls", str(args.calls), "--steps", str(args.steps),
-             "--repeats", str(args.repeats), "--policy", args.policy]  # fmt: skip
+             "--repeats", str(args.repeats), "--policy", args.policy, "--sweep-mb", str(args.sweep_mb)]  # fmt: skip
     trees = [*args.against, str(ROOT)]
     runs: dict[str, list[dict]] = {tree: [] for tree in trees}
     for _ in range(args.rounds):
@@ -126,6 +136,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=2000)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--policy", default="default")
+    parser.add_argument("--sweep-mb", type=int, default=256, help="cold figures: MB swept between calls (0: none)")
     parser.add_argument("--against", nargs="+", help="code trees to measure too, alternating with this one")
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--json", action="store_true", help="print the figures of one run as JSON")

@@ -114,6 +114,9 @@ TARGETS = {3: 2.5, 10: 2.0}
 """Issue 15: lockstep median step at most this many times the floor's, by fish count."""
 P99_TARGET = 3.0
 """Issue 15: lockstep p99 at most this many times the floor's p99."""
+REALTIME_HZ = 25.0
+REALTIME_LATE_LIMIT = 0.01
+"""Issue 15: realtime at 25 Hz with under 1% late steps."""
 
 
 def lockstep_row(n: int, rounds: int, steps: int, policy: str) -> dict:
@@ -192,6 +195,55 @@ def lockstep_figures(n: int, runs: list[dict]) -> dict:
     }
 
 
+def realtime_row(n: int, duration_s: float, policy: str, agent_nice: int = 0) -> dict:
+    """Shoal at 25 Hz for `duration_s` with n fish (agents at `agent_nice`), then the floor's graph at 25 Hz for as
+    many steps."""
+    settings = LaunchSettings(fish=n, policy=policy, mode="realtime", duration_s=duration_s, start_timeout_s=180,
+                              agent_nice=agent_nice)  # fmt: skip
+    summary = launch(settings, quiet)
+    steps = summary["steps"]
+    floor = run_floor(n, int(round(duration_s * REALTIME_HZ)), runtime_payloads(n), hz=REALTIME_HZ)
+    return {
+        "fish": n,
+        "hz": REALTIME_HZ,
+        "agent_nice": agent_nice,
+        "duration_s": duration_s,
+        "steps": steps,
+        "rate_hz": steps / duration_s,
+        "late_steps": summary["late_steps"],
+        "late_fraction": summary["late_steps"] / max(steps, 1),
+        "missing_action_fraction": summary["missing_actions"] / max(steps * n, 1),
+        "tick_median_ms": summary["step_ms"]["median"],
+        "tick_p99_ms": summary["step_ms"]["p99"],
+        "cpu_s": {"agents": sum(a["cpu_s"] or 0.0 for a in summary["agents"]), **summary["cpu_s"]},
+        "agents_cpu_s": summary["agents_cpu_s"],
+        "agent_rss_mb_max": max(a["rss_mb"] for a in summary["agents"]),
+        "floor_steps": floor["steps"],
+        "floor_late_steps": floor["late_steps"],
+        "floor_late_fraction": floor["late_fraction"],
+        "floor_answers_per_step": floor["answers_per_step"],
+        "floor_cpu_ms_per_step": {k: v / 1e3 for k, v in floor["cpu_us_per_step"].items()},
+    }
+
+
+def realtime_target(rows: list[dict]) -> dict:
+    """Issue 15's realtime target: 100 fish under 1% late, or, where the floor cannot hold 100, the largest N the
+    floor holds and shoal at that N."""
+    held = [r["fish"] for r in rows if r["floor_late_fraction"] < REALTIME_LATE_LIMIT]
+    shoal_held = [r["fish"] for r in rows if r["late_fraction"] < REALTIME_LATE_LIMIT]
+    hundred = next((r for r in rows if r["fish"] == 100), None)
+    floor_n = max(held, default=None)
+    at_floor_n = next((r for r in rows if r["fish"] == floor_n), None)
+    return {
+        "late_limit": REALTIME_LATE_LIMIT,
+        "largest_n_floor_holds": floor_n,
+        "largest_n_shoal_holds": max(shoal_held, default=None),
+        "shoal_late_fraction_at_floor_n": at_floor_n["late_fraction"] if at_floor_n else None,
+        "floor_holds_100": hundred is not None and hundred["floor_late_fraction"] < REALTIME_LATE_LIMIT,
+        "met": bool(at_floor_n and at_floor_n["late_fraction"] < REALTIME_LATE_LIMIT),
+    }
+
+
 def targets(rows: list[dict]) -> list[dict]:
     """Issue 15's lockstep targets (median and p99 against the floor) for the rows of 3 and 10 fish."""
     out = []
@@ -202,6 +254,24 @@ def targets(rows: list[dict]) -> list[dict]:
         ):
             out.append({"fish": row["fish"], "what": what, "limit": limit, "ratio": ratio, "met": ratio <= limit})
     return out
+
+
+def format_realtime(rows: list[dict]) -> str:
+    """The realtime rows, shoal beside the floor, as a markdown table."""
+    lines = [
+        "| fish | steps | shoal late % | floor late % | actions missing % | tick median / p99 ms | "
+        "CPU s: agents start-up / steps, router, hub | floor CPU ms a step: hub / router / echoes |",
+        "|" + "---:|" * 8,
+    ]
+    for r in rows:
+        a, c, f = r["agents_cpu_s"], r["cpu_s"], r["floor_cpu_ms_per_step"]
+        lines.append(
+            f"| {r['fish']} | {r['steps']} | {100 * r['late_fraction']:.2f} | {100 * r['floor_late_fraction']:.2f} | "
+            f"{100 * r['missing_action_fraction']:.2f} | {r['tick_median_ms']:.1f} / {r['tick_p99_ms']:.1f} | "
+            f"{a.get('startup', 0):.1f} / {a.get('steps', 0):.1f}, {c.get('router', 0):.1f}, {c.get('hub', 0):.1f} | "
+            f"{f['hub']:.1f} / {f['router']:.1f} / {f['echoes']:.1f} |"
+        )
+    return "\n".join(lines)
 
 
 def format_lockstep(rows: list[dict]) -> str:
@@ -229,8 +299,9 @@ def main() -> None:
     parser.add_argument("--fish", type=int, nargs="+", default=[2, 3, 10, 30, 100])
     parser.add_argument("--steps", type=int, default=300, help="lockstep steps per run")
     parser.add_argument("--rounds", type=int, default=5, help="lockstep: launches and floor runs per fish count")
-    parser.add_argument("--realtime-fish", type=int, nargs="*", default=[10, 30, 100])
+    parser.add_argument("--realtime-fish", type=int, nargs="*", default=[10, 30, 50, 70, 100])
     parser.add_argument("--realtime-s", type=float, default=30.0)
+    parser.add_argument("--agent-nice", type=int, default=0, help="realtime rows: the agents' priority (shoal launch)")
     parser.add_argument("--starts", type=int, default=5, help="agent start-up repeats")
     parser.add_argument("--policy", default="default")
     parser.add_argument("--out", default=str(ROOT / "docs" / "runtime"), help="folder for the JSON and the PNG")
@@ -250,32 +321,11 @@ def main() -> None:
         tqdm.write(json.dumps({k: v for k, v in row.items() if k != "by_round"}))
     results["targets"] = targets(results["lockstep"])
     results["realtime"] = []
-    for n in tqdm(args.realtime_fish, desc=f"realtime {args.realtime_s:g} s"):
-        summary = launch(
-            LaunchSettings(
-                fish=n, policy=args.policy, mode="realtime", duration_s=args.realtime_s, start_timeout_s=180
-            ),
-            quiet,
-        )
-        steps = summary["steps"]
-        agent_cpu_s = sum(a["cpu_s"] or 0.0 for a in summary["agents"])
-        row = {
-            "fish": n,
-            "hz": 25.0,
-            "duration_s": args.realtime_s,
-            "steps": steps,
-            "rate_hz": steps / args.realtime_s,
-            "late_steps": summary["late_steps"],
-            "late_fraction": summary["late_steps"] / max(steps, 1),
-            "missing_action_fraction": summary["missing_actions"] / max(steps * n, 1),
-            "tick_median_ms": summary["step_ms"]["median"],
-            "tick_p99_ms": summary["step_ms"]["p99"],
-            "cpu_s": {"agents": agent_cpu_s, **summary["cpu_s"]},
-            "agents_cpu_s": summary["agents_cpu_s"],
-            "agent_rss_mb_max": max(a["rss_mb"] for a in summary["agents"]),
-        }
+    for n in tqdm(args.realtime_fish, desc=f"realtime {args.realtime_s:g} s, shoal and the floor"):
+        row = realtime_row(n, args.realtime_s, args.policy, args.agent_nice)
         results["realtime"].append(row)
         tqdm.write(json.dumps(row))
+    results["realtime_target"] = realtime_target(results["realtime"])
     if args.starts:
         starts = start_to_first_action_s(args.starts)
         results["agent_start_s"] = {"median": float(np.median(starts)), "max": float(np.max(starts)), "all": starts}
@@ -287,6 +337,11 @@ def main() -> None:
     for t in results["targets"]:
         verdict = "met" if t["met"] else "NOT met"
         print(f"{t['fish']} fish, {t['what']} <= {t['limit']:g}: {t['ratio']:.2f}, {verdict}")
+    if results["realtime"]:
+        print(format_realtime(results["realtime"]))
+        t = results["realtime_target"]
+        print(f"realtime 25 Hz: the floor holds up to {t['largest_n_floor_holds']} fish, shoal up to "
+              f"{t['largest_n_shoal_holds']}: {'met' if t['met'] else 'NOT met'}")  # fmt: skip
 
 
 def plot(results: dict, path: Path) -> None:

@@ -71,6 +71,8 @@ class LaunchSettings:
     """Lockstep: how long the hub waits for a step's actions."""
     watchdog_s: float = WATCHDOG_S
     """How long an agent waits for an observation before it sends the safe stop."""
+    agent_nice: int = 0
+    """The agents' CPU priority below the hub's and router's (`shoal agent --nice`, 0..19)."""
     namespace: str = DEFAULT_NAMESPACE
     start_timeout_s: float = 60.0
     plot: str | None = None
@@ -103,6 +105,8 @@ class LaunchSettings:
             raise ShoalError(f"--record must be a file name, got the folder {self.record!r}")
         if self.record_in not in RECORD_IN:
             raise ShoalError(f"--record-in must be one of {', '.join(RECORD_IN)}, got {self.record_in!r}")
+        if isinstance(self.agent_nice, bool) or not isinstance(self.agent_nice, int) or not 0 <= self.agent_nice <= 19:
+            raise ShoalError(f"--agent-nice must be an integer 0..19, got {self.agent_nice!r}")
         if self.view_port is not None and not 0 <= self.view_port <= 65535:
             raise ShoalError(f"--view must be a TCP port 0..65535, got {self.view_port!r}")
 
@@ -314,7 +318,7 @@ def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = N
                 agent_argvs.append([
                     "agent", "--id", str(i), "--policy", settings.policy, "--connect", endpoint,
                     "--namespace", settings.namespace, "--watchdog", str(settings.watchdog_s),
-                    *creds.get(f"fish-{i}", []),
+                    "--nice", str(settings.agent_nice), *creds.get(f"fish-{i}", []),
                 ])  # fmt: skip
                 agents.append(Child(f"agent {i}", agent_argvs[i], sink))
                 children.append(agents[-1])
@@ -376,6 +380,7 @@ def launch(settings: LaunchSettings, sink=None, stop: threading.Event | None = N
             "cpu_s": c.cpu_s,
             "cpu_s_startup": c.cpu_s_startup,
             "cpu_s_steps": _steps_cpu_s(c),
+            "nice": c.counts.get("nice"),
             "exit_code": c.popen.returncode,
         }
         for i, c in enumerate(agents)

@@ -6,8 +6,8 @@ deadline missed, a run is a pure function of seed, policies and membership (ever
 every message but `stamp`). Realtime: step on the wall clock at `hz` with each fish's
 latest action; an action older than `stale_steps` steps counts as missing.
 
-Membership comes from liveliness tokens and is applied at step boundaries (simhub.swarm). The
-subscriber callbacks only decode and file what arrives (`HubInbox`); `HubNode`'s loop does the rest.
+Membership comes from liveliness tokens and is applied at step boundaries (simhub.swarm). Actions come
+through a Zenoh FIFO channel that the loop itself receives from (simhub.hub_inbox: `HubInbox`, `HubWaker`).
 """
 
 from __future__ import annotations
@@ -26,13 +26,13 @@ from simhub.actions import STEP_HZ
 from simhub.camera import CameraError
 from simhub.errors import ShoalError, require_choice, require_positive
 from simhub.formation import POOL_CENTRE_CM, Formation, slot_list
+from simhub.hub_inbox import ACTION_QUEUE, HubInbox, HubWaker
 from simhub.render import SyntheticCamera, VideoSettings, image_key
 from simhub.swarm import SwarmSettings, SwarmSim
-from simhub.wire.cpg import check_action_cpg
 from simhub.wire.keys import DEFAULT_NAMESPACE, Keys
-from simhub.wire.messages import MODES, FishAction, FormationMessage, HubStatus, SwarmState
+from simhub.wire.messages import MODES, FormationMessage, HubStatus, SwarmState
 from simhub.wire.schema import MessageError
-from simhub.wire.session import RejectLog
+from simhub.wire.session import OBSERVATIONS_EXPRESS, RejectLog
 
 log = logging.getLogger("shoal.hub")
 
@@ -47,8 +47,6 @@ restarts) after the hub has no other source for it. Otherwise it goes out at the
 swarm state carries it (docs/protocol.md, "Late subscribers")."""
 IDLE_WAIT_S = 0.05
 """How long the loop sleeps on its change event while it waits for fish."""
-LOCK_WAIT_S = 0.1
-"""Longest single wait for a lockstep step's actions, so a stop request is seen promptly."""
 REALTIME_CATCH_UP = 0.5
 """A realtime step started later than this fraction of a period counts as late."""
 
@@ -98,96 +96,6 @@ class HubSettings:
             raise ShoalError(f"min_fish must be an integer >= 2 (the task needs two fish), got {self.min_fish!r}")
 
 
-class HubInbox:
-    """What the subscriber callbacks hand to the hub's loop: actions, membership and formation changes.
-
-    Callbacks decode, check and file under the lock; they never call zenoh.
-    """
-
-    def __init__(self, keys: Keys, rejects: RejectLog) -> None:
-        import zenoh
-
-        self.keys, self.rejects = keys, rejects
-        self.lock = threading.Condition()
-        self.alive: set[int] = set()
-        self.members: set[int] = set()
-        self.expected_step = -1
-        """Lockstep: the step whose actions are being collected (-1 between steps and in realtime)."""
-        self.actions: dict[int, int] = {}
-        self.latest: dict[int, tuple[int, int]] = {}
-        """Realtime: fish -> (step answered, action) of its newest action."""
-        self.watchdog_actions = 0
-        self.put_kind = zenoh.SampleKind.PUT
-        self.formations: queue.SimpleQueue[FormationMessage] = queue.SimpleQueue()
-        self.changed = threading.Event()
-
-    def on_alive(self, sample) -> None:
-        """A controller's liveliness token appeared or went."""
-        fish = self.keys.fish_id(str(sample.key_expr))
-        if fish is None:
-            self.rejects.reject(str(sample.key_expr), "key", "liveliness token outside fish/{id}/alive")
-            return
-        with self.lock:
-            if sample.kind == self.put_kind:
-                self.alive.add(fish)
-            else:
-                self.alive.discard(fish)
-            self.lock.notify_all()
-        self.changed.set()
-
-    def on_action(self, sample) -> None:
-        """A fish's action: filed for its step (lockstep) or as its newest (realtime), or refused and counted."""
-        key = str(sample.key_expr)
-        try:
-            msg = FishAction.decode(sample.payload.to_bytes())
-            if self.keys.fish_id(key) != msg.fish:
-                raise MessageError("other-fish", f"fish {msg.fish} on another fish's key")
-            check_action_cpg(msg)
-        except MessageError as e:
-            self.rejects.reject(key, e.reason, str(e))
-            return
-        with self.lock:
-            reason = self._file(msg)
-        if reason is not None:
-            self.rejects.reject(key, reason, f"action for step {msg.step} from fish {msg.fish}")
-
-    def _file(self, msg: FishAction) -> str | None:
-        """File an action (lock held); the reason it is refused, or None."""
-        if msg.source == "watchdog":  # the fish saw no observation for a while: it has stopped
-            self.watchdog_actions += 1
-            previous = self.latest.get(msg.fish)
-            if previous is None or msg.step >= previous[0]:
-                self.latest[msg.fish] = (msg.step, msg.action)
-            return None
-        if msg.fish not in self.members:
-            return "not-member"
-        if self.expected_step >= 0:  # lockstep
-            if msg.step != self.expected_step:
-                return "stale"
-            if msg.fish in self.actions:
-                return "duplicate"
-            self.actions[msg.fish] = msg.action
-            if self.members.issubset(self.actions.keys() | (self.members - self.alive)):
-                self.lock.notify_all()
-            return None
-        previous = self.latest.get(msg.fish)  # realtime
-        if previous is not None and msg.step < previous[0]:
-            return "stale"
-        self.latest[msg.fish] = (msg.step, msg.action)
-        return None
-
-    def on_formation(self, sample) -> None:
-        """A new formation from an operator: queued for the next step boundary, or refused and counted."""
-        try:
-            msg = FormationMessage.decode(sample.payload.to_bytes())
-            Formation(msg.radius_cm, tuple(msg.slots_rad or (0.0, 1.0)), tuple(msg.centre_cm))
-        except (MessageError, ShoalError) as e:
-            self.rejects.reject(str(sample.key_expr), getattr(e, "reason", "formation"), str(e))
-            return
-        self.formations.put(msg)
-        self.changed.set()
-
-
 class HubNode:
     """The hub on one Zenoh session: its publishers and subscribers, and the loop that steps the pool."""
 
@@ -213,8 +121,10 @@ class HubNode:
         self.camera_pub = session.declare_publisher(camera_key, express=True, congestion_control=self._block)
         self.start_pub = session.declare_publisher(keys.start_poses, congestion_control=self._block)
         self.obs_pubs: dict[int, object] = {}
+        self.action_sub = session.declare_subscriber(keys.action("*"), zenoh.handlers.FifoChannel(ACTION_QUEUE))
+        self.waker = HubWaker(session, inbox, self.stop)
         self.subscribers = [
-            session.declare_subscriber(keys.action("*"), inbox.on_action),
+            self.action_sub,
             session.declare_subscriber(keys.formation, inbox.on_formation, allowed_origin=zenoh.Locality.REMOTE),
             session.liveliness().declare_subscriber(keys.alive("*"), inbox.on_alive, history=True),
         ]
@@ -285,7 +195,7 @@ class HubNode:
             for f in alive:
                 if f not in self.obs_pubs:
                     self.obs_pubs[f] = self.session.declare_publisher(
-                        self.keys.obs(f), express=True, congestion_control=self._block
+                        self.keys.obs(f), express=OBSERVATIONS_EXPRESS, congestion_control=self._block
                     )
             with inbox.lock:
                 inbox.members = set(sim.members)
@@ -313,6 +223,7 @@ class HubNode:
     def _wait_for_change(self) -> None:
         self.inbox.changed.wait(IDLE_WAIT_S)
         self.inbox.changed.clear()
+        self.inbox.drain(self.action_sub)  # watchdog stops and early answers: counted, not left to pile up
 
     # --- collecting actions ---------------------------------------------------------------
     def lockstep_actions(self) -> dict[int, int] | None:
@@ -320,18 +231,16 @@ class HubNode:
 
         Returns the actions that came, or None if the hub was asked to stop meanwhile.
         """
-        inbox, sim = self.inbox, self.sim
+        inbox, sim, waker = self.inbox, self.sim, self.waker
         with inbox.lock:
             inbox.expected_step, inbox.actions = sim.step, {}
         self.publish_observations()
         deadline = time.monotonic() + self.settings.deadline_s
+        waker.arm(deadline)
+        while not self.stop.is_set() and inbox.waiting() and time.monotonic() < deadline:
+            inbox.take(self.action_sub.recv())  # blocks in Zenoh (GIL released); the waker ends a wait that must end
+        waker.disarm()
         with inbox.lock:
-            while not self.stop.is_set():
-                waiting = inbox.members & inbox.alive - inbox.actions.keys()
-                remaining = deadline - time.monotonic()
-                if not waiting or remaining <= 0:
-                    break
-                inbox.lock.wait(min(remaining, LOCK_WAIT_S))
             actions, inbox.expected_step = dict(inbox.actions), -1
         return None if self.stop.is_set() else actions
 
@@ -351,6 +260,7 @@ class HubNode:
         self._next_tick += period
         if self._next_tick < now - period:  # fell far behind: do not try to catch up in a burst
             self._next_tick = now + period
+        inbox.drain(self.action_sub)
         with inbox.lock:
             return {
                 f: a
@@ -405,6 +315,7 @@ class HubNode:
         waited_since = started = time.monotonic()
         self.publish_formation()
         self.publish_status()
+        self.waker.thread.start()
         try:
             while not self.stop.is_set():
                 if s.steps is not None and sim.step >= s.steps:
@@ -431,6 +342,8 @@ class HubNode:
             self.phase = "done"
             self.publish_status()
         finally:
+            self.waker.ended.set()
+            self.waker.thread.join()
             for sub in self.subscribers:
                 sub.undeclare()
         log.info("done after %d steps", sim.step)

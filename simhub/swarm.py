@@ -266,9 +266,13 @@ class SwarmSim:
 
 class SegmentErrors:
     """A segment's states reduced as they come: each step's error sums over the fish and its near-collision
-    onsets (24 bytes a step), from poses evaluated `BLOCK_STEPS` at a time; every pose too if asked."""
+    onsets (24 bytes a step), from poses evaluated a block at a time; every pose too if asked."""
 
     BLOCK_STEPS = 250
+    """At most this many states a block (a numpy call's overhead is most of a small block's cost)..."""
+    BLOCK_PAIRS = 25_000
+    """...and at most about this many fish pairs (steps x N^2) a block: a block is evaluated inside a step, and
+    250 steps of 100 fish took 180-300 ms, late for 7 realtime ticks; 2 steps of 100 take about 3 ms."""
 
     def __init__(self, formation: Formation, task: TaskConfig, seed: int, keep_poses: bool) -> None:
         self.formation, self.task, self.seed = formation, task, seed
@@ -280,6 +284,7 @@ class SegmentErrors:
         self.onsets = array("q")
         self.actions = array("q")
         self.n_fish = len(formation.slot_angles_rad)
+        self.block_steps = max(1, min(self.BLOCK_STEPS, self.BLOCK_PAIRS // self.n_fish**2))
         self._poses: list[tuple[np.ndarray, np.ndarray]] | None = [] if keep_poses else None
 
     def add(self, xy_cm: np.ndarray, heading_rad: np.ndarray, action: list[int] | None) -> None:
@@ -289,7 +294,7 @@ class SegmentErrors:
             self._poses.append((xy_cm, heading_rad))
             if action is not None:
                 self.actions.extend(action)
-        if len(self._block) >= self.BLOCK_STEPS:
+        if len(self._block) >= self.block_steps:
             self._reduce()
 
     def _reduce(self) -> None:

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from simhub.wire.messages import FishAction, FishObservation, HubStatus, SwarmState
+from simhub.wire.session import OBSERVATIONS_EXPRESS
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
@@ -22,6 +23,7 @@ def test_the_floor_sends_the_runtimes_own_messages_for_each_fish():
     assert [FishAction.decode(p).fish for p in payloads["action"]] == [0, 1, 2]
     assert SwarmState.decode(payloads["state"]).fish == [0, 1, 2]
     assert HubStatus.decode(payloads["status"]).fish == [0, 1, 2]
+    assert bench_floor.OBS_EXPRESS == OBSERVATIONS_EXPRESS  # the same publisher options as the hub's
 
 
 def test_two_echoes_run_a_few_lockstep_steps_with_sane_figures_and_no_shoal_code_in_any_process():
@@ -33,6 +35,17 @@ def test_two_echoes_run_a_few_lockstep_steps_with_sane_figures_and_no_shoal_code
     assert all(0 < us < 100_000 for us in floor["cpu_us_per_message"].values())
     assert 0 < floor["echo_startup_cpu_s"]["median"] < 10
     assert floor["cpu_us_per_step"]["all"] == sum(floor["cpu_us_per_step"][k] for k in ("hub", "router", "echoes"))
+
+
+def test_the_floor_runs_at_the_wall_clock_and_counts_its_late_steps_as_the_hub_does():
+    import time
+
+    started = time.monotonic()
+    floor = bench_floor.run_floor(2, steps=25, hz=25.0)
+    assert floor["hz"] == 25.0 and floor["steps"] == 25
+    assert 0 <= floor["late_steps"] <= 25 and floor["late_fraction"] == floor["late_steps"] / 25
+    assert 1.0 <= floor["answers_per_step"] <= 2.0  # each echo answers each tick's observation, the first tick none
+    assert time.monotonic() - started >= 24 / 25  # paced by the clock, not as fast as it can
 
 
 def test_the_launch_summary_splits_each_agents_cpu_into_start_up_and_steps():

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from agents.classical import ClassicalController
 from agents.controller import FishController
 from replay.recorder import Recorder
-from simhub.hub import HubInbox
+from simhub.hub_inbox import HubInbox
 from simhub.wire.cpg import cpg_parameters
 from simhub.wire.keys import Keys
 from simhub.wire.messages import MESSAGE_TYPES, PROTOCOL_VERSION, CameraFrame, FishAction, FishObservation
@@ -87,7 +87,7 @@ def test_the_hubs_action_subscriber_refuses_what_is_not_a_valid_action(payload, 
         valid_for_fish_1 = valid.fish == 1 and valid.cpg == cpg_parameters(valid.action)
     except MessageError:
         valid_for_fish_1 = False
-    inbox.on_action(FakeSample(KEYS.action(1), payload))
+    inbox.take(FakeSample(KEYS.action(1), payload))
     accepted = len(inbox.actions) + len(inbox.latest) + inbox.watchdog_actions
     if valid_for_fish_1:
         assert accepted + inbox.rejects.total == 1  # used, or counted (e.g. stale for this step)

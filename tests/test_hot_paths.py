@@ -1,13 +1,15 @@
 """The hot paths (issue 15): the lean B = 1 step and the one-fish policy compute what they computed before."""
 
+import math
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from agents import load_policy
-from agents.features import N_FEATURES, features
+from agents.features import N_FEATURES, features, features_one
 from simhub import Formation, ModelConfig, Pool, TaskConfig
+from simhub.errors import ShoalError
 from simhub.observation import FormationObserver, nearest_neighbours, observe, pairwise_distances, reward
 
 POLICY = load_policy("default")
@@ -110,6 +112,18 @@ def test_features_are_the_documented_transform_bit_for_bit():
             assert out.tobytes() == _features_as_documented(obs).tobytes()
 
 
+def test_one_observations_features_in_plain_python_are_the_batched_features_bit_for_bit():
+    rng = np.random.default_rng(5)
+    for scale in (1.0, 50.0, 1e4):  # 1e4: every clip bound is met
+        obs = rng.normal(0, scale, (4000, 11))
+        one = np.concatenate([features_one(row) for row in obs.tolist()])
+        assert one.dtype == np.float32 and one.shape == (4000, N_FEATURES)
+        assert one.tobytes() == features(obs).tobytes()
+    angles = rng.uniform(-np.pi, np.pi, 20000)  # features_one's cos and sin are the C library's: numpy's here
+    assert np.array_equal(np.cos(angles), [math.cos(a) for a in angles])
+    assert np.array_equal(np.sin(angles), [math.sin(a) for a in angles])
+
+
 def _observations(n: int, seed: int) -> np.ndarray:
     """n observations: half from pools with the training task's varied starts, half uniform over their ranges."""
     task = TaskConfig(slot_sampling="random_arcs", pair_arcs_fraction=0.5, wide_start_fraction=0.3)
@@ -135,6 +149,8 @@ def test_one_fishs_greedy_action_is_the_argmax_of_the_mean_of_its_streams():
     assert np.array_equal(exact.argmax(-1), streams.argmax(-1))
     single = np.array([POLICY.act(obs[i : i + 1], fish_ids=[i % 3])[0] for i in range(len(obs))])
     assert np.array_equal(single, streams.argmax(-1))
+    one = np.array([POLICY.act_one(row, i % 3) for i, row in enumerate(obs.tolist())])  # a fish process's call
+    assert np.array_equal(one, streams.argmax(-1))
     for n in (3, 10):  # a group of fish in one call (up to FUSED_MAX_FISH)
         groups = np.concatenate([POLICY.act(obs[g : g + n]) for g in range(0, 100 * n, n)])
         assert np.array_equal(groups, streams[: 100 * n].argmax(-1))
@@ -161,6 +177,16 @@ def test_a_policy_with_the_mod_rule_still_picks_each_fishs_stream():
     for i, fish in enumerate((4, 5, 6)):
         alone = mod.q_values(obs[:, i : i + 1], fish_ids=[fish])[:, 0]
         np.testing.assert_allclose(q[:, i], alone, atol=1e-12)
+        assert [mod.act_one(o.tolist(), fish) for o in obs[:, i]] == q[:, i].argmax(-1).tolist()  # through act
+
+
+def test_a_fish_process_with_an_on_board_filter_acts_through_it_and_a_short_observation_is_refused():
+    filtered = type(POLICY)(POLICY.weights, {**POLICY.meta, "obs_smoothing": 0.5})
+    twin = type(POLICY)(POLICY.weights, {**POLICY.meta, "obs_smoothing": 0.5})
+    rows = _observations(40, seed=10)
+    assert [filtered.act_one(r, 0) for r in rows.tolist()] == [int(twin.act(r[None, :], fish_ids=[0])[0]) for r in rows]
+    with pytest.raises(ShoalError, match="an observation has 11 values, got 10"):
+        POLICY.act_one(rows[0, :10].tolist(), 0)
 
 
 def test_a_stopped_fish_gets_no_motion_error_at_any_batch_size():

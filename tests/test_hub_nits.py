@@ -1,6 +1,7 @@
 """What the hub publishes and how often: the formation on change (and once a second only for a tracker), start poses
 once per join with only the joiners. The hub's own loop on a fake session, then one real recorded launch."""
 
+import queue
 import subprocess
 import time
 from types import SimpleNamespace
@@ -48,12 +49,22 @@ class FakeSession:
         self.on_state: dict[int, object] = {}
         self.to_join_before_start: list[int] = []
         self.law = ClassicalController()
+        self.actions: queue.SimpleQueue[Sample] = queue.SimpleQueue()
+        """The hub's action channel (a Zenoh FIFO channel in a real session)."""
 
     def declare_publisher(self, key, **_):
         return SimpleNamespace(put=lambda payload: self._put(str(key), payload))
 
-    def declare_subscriber(self, key, callback, **_):
-        return SimpleNamespace(undeclare=lambda: None)
+    def declare_subscriber(self, key, handler, **_):
+        if callable(handler):
+            return SimpleNamespace(undeclare=lambda: None)
+        channel = self.actions
+        try_recv = lambda: None if channel.empty() else channel.get()  # noqa: E731
+        return SimpleNamespace(recv=channel.get, try_recv=try_recv, undeclare=lambda: None)
+
+    def put(self, key, payload, **_):
+        """The hub's waker nudging its loop (session-local)."""
+        self.actions.put(Sample(str(key), payload))
 
     def liveliness(self):
         return self
@@ -82,7 +93,7 @@ class FakeSession:
         actions = self.law.act(np.array([o.values for o in observations]))
         for o, a in zip(observations, actions.tolist(), strict=True):
             msg = FishAction(o.fish, step, 0.0, a, cpg_parameters(a), "policy")
-            self.node.inbox.on_action(Sample(KEYS.action(o.fish), msg.encode()))
+            self.actions.put(Sample(KEYS.action(o.fish), msg.encode()))
 
     def decoded(self, key: str, cls) -> list:
         return [cls.decode(p) for p in self.puts.get(key, [])]

@@ -1,7 +1,7 @@
 """The layout is the architecture: which layer may import which, read from every import statement in the tree.
 
 Layers (docs/architecture.md): the model (simhub's root modules) <- the wire (simhub.wire) <-
-the nodes (simhub.swarm, simhub.hub); simhub <- agents (robot side, no torch) <- agents.learn
+the nodes (simhub.swarm, simhub.hub, simhub.hub_inbox); simhub <- agents (robot side, no torch) <- agents.learn
 (torch); simhub <- tracker; simhub, agents, tracker <- replay <- shoal (the command line).
 """
 
@@ -14,7 +14,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("simhub", "agents", "tracker", "replay", "shoal")
-NODES = {"simhub.swarm", "simhub.hub"}
+NODES = {"simhub.swarm", "simhub.hub", "simhub.hub_inbox"}
 MAX_LINES = 500
 
 

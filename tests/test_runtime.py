@@ -5,6 +5,7 @@ event with a timeout.
 """
 
 import json
+import os
 import signal
 import subprocess
 import threading
@@ -193,7 +194,8 @@ def test_a_formation_published_at_run_time_is_in_force_within_a_step(procs, rout
 
 def test_launch_runs_to_the_end_with_a_json_summary_and_leaves_no_process(tmp_path):
     out = subprocess.run(
-        [*SHOAL, "launch", "--fish", "3", "--policy", "classical", "--steps", "50", "--seed", "1", "--json"],
+        [*SHOAL, "launch", "--fish", "3", "--policy", "classical", "--steps", "50", "--seed", "1", "--json",
+         "--agent-nice", "3"],
         capture_output=True, text=True, timeout=120,
     )  # fmt: skip
     assert out.returncode == 0, out.stderr[-2000:]
@@ -207,7 +209,17 @@ def test_launch_runs_to_the_end_with_a_json_summary_and_leaves_no_process(tmp_pa
     for a in summary["agents"]:
         assert 10 < a["rss_mb"] < 200
         assert not _alive(a["pid"])
+        assert a["nice"] == min(19, os.nice(0) + 3)  # below the hub's and the router's priority
     assert "agent 1 |" in out.stderr  # prefixed child logs
+
+
+@pytest.mark.parametrize("argv", [["launch", "--agent-nice", "20"], ["agent", "--id", "0", "--nice", "-1"]])
+def test_a_priority_outside_0_19_is_refused_in_one_line(argv):
+    out = subprocess.run([*SHOAL, *argv, "--steps", "5"] if argv[0] == "launch" else [*SHOAL, *argv],
+                         capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert out.returncode != 0
+    expected = f"must be {'an integer ' if argv[0] == 'launch' else ''}0..19, got {argv[-1]}"
+    assert out.stderr.strip().splitlines()[-1].endswith(expected)
 
 
 def _alive(pid: int) -> bool:
@@ -288,3 +300,52 @@ def test_the_agent_loop_answers_the_newest_observation_and_a_stop_wakes_it_at_on
     assert steps[-1] == 2 and steps == sorted(set(steps))  # each answered once, in order; some may be superseded
     assert result["actions"] == len(steps) and result["actions"] + result.get("superseded", 0) == 3
     assert result["safe_actions"] >= 2 and result["rejected"] == {}
+
+
+def test_the_hub_loop_ends_a_wait_at_the_deadline_when_a_waited_for_fish_goes_and_on_stop(router):
+    """The hub blocks in Zenoh's receive for actions: its waker must end each wait that has to end."""
+    import zenoh
+
+    from simhub.hub import HubSettings, run_hub
+    from simhub.swarm import SwarmSettings
+
+    def run(deadline_s, during):
+        """Fish 0 and 2 answer every observation, fish 1 never does; `during` runs after the first answers."""
+        settings = HubSettings(swarm=SwarmSettings(seed=3), min_fish=3, steps=4, deadline_s=deadline_s)
+        stop, result = threading.Event(), {}
+        with client_session(router, "test hub") as hub_session, client_session(router, "test fish") as session:
+            obs = session.declare_subscriber(KEYS.obs("*"), zenoh.handlers.FifoChannel(64))
+            pubs = {f: session.declare_publisher(KEYS.action(f)) for f in (0, 2)}
+            tokens = {f: session.liveliness().declare_token(KEYS.alive(f)) for f in (0, 1, 2)}
+            hub = threading.Thread(
+                target=lambda: result.update(summary=run_hub(hub_session, settings, stop)[0]), daemon=True
+            )
+            started = time.monotonic()
+            hub.start()
+            answered = 0
+            while hub.is_alive() and time.monotonic() - started < 20:
+                sample = obs.try_recv()
+                if sample is None:
+                    time.sleep(0.002)
+                    continue
+                o = FishObservation.decode(sample.payload.to_bytes())
+                if o.fish in pubs:
+                    pubs[o.fish].put(FishAction(o.fish, o.step, time.time(), 3, cpg_parameters(3), "policy").encode())
+                    answered += 1
+                    if answered == 2:
+                        during(tokens, stop)
+            hub.join(5)
+            took = time.monotonic() - started
+            obs.undeclare()
+        assert not hub.is_alive()
+        return result["summary"], took
+
+    summary, took = run(0.3, lambda tokens, stop: None)
+    assert summary["steps"] == 4 and summary["missing_actions"] == 4  # fish 1 got the safe stop each step
+    assert 4 * 0.3 <= took < 4 * 0.3 + 5
+
+    summary, took = run(30, lambda tokens, stop: tokens[1].undeclare())  # fish 1's controller goes in step 0
+    assert summary["steps"] == 4 and summary["fish"] == [0, 2] and took < 10  # not 30 s: the wait ended at once
+
+    summary, took = run(30, lambda tokens, stop: stop.set())
+    assert summary["steps"] == 0 and took < 5

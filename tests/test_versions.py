@@ -38,7 +38,7 @@ def test_the_hub_counts_a_previous_version_action_as_version_and_keeps_its_state
     inbox.members = inbox.alive = {1}
     inbox.expected_step = 4
     data = {**FishAction(1, 4, 1.0, 7, cpg_parameters(7), "policy").to_dict(), "version": 1}
-    inbox.on_action(_Sample(keys.action(1), json.dumps(data).encode()))
+    inbox.take(_Sample(keys.action(1), json.dumps(data).encode()))
     assert inbox.rejects.counts() == {"version": 1} and not inbox.actions
 
 

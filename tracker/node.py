@@ -26,7 +26,7 @@ from simhub.observation import OBS_LAYOUT_VERSION, FormationObserver
 from simhub.wire.keys import DEFAULT_NAMESPACE, Keys
 from simhub.wire.messages import CameraFrame, FishObservation, FormationMessage, StartPoses, SwarmState, TrackedPoses
 from simhub.wire.schema import MessageError
-from simhub.wire.session import RejectLog
+from simhub.wire.session import OBSERVATIONS_EXPRESS, RejectLog
 from tracker.config import TrackerConfig
 from tracker.score import TruthMatcher
 from tracker.tracker import Tracker, tracked_poses_message
@@ -168,7 +168,7 @@ class TrackerLoop:
         pub = self.obs_pubs.get(fish)
         if pub is None:
             pub = self.obs_pubs[fish] = self.session.declare_publisher(
-                self.keys.obs(fish), express=True, congestion_control=self._block
+                self.keys.obs(fish), express=OBSERVATIONS_EXPRESS, congestion_control=self._block
             )
         return pub
 

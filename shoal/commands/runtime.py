@@ -115,6 +115,8 @@ def add_parsers(sub) -> None:
     agent.add_argument(
         "--watchdog", type=float, default=WATCHDOG_S, help="seconds without observation before safe stop"
     )
+    agent.add_argument("--nice", type=int, default=0,
+                       help="CPU priority below the hub's and router's, 0..19 (os.nice; default 0)")  # fmt: skip
     connect_options(agent)
     agent.set_defaults(func=cmd_agent)
 
@@ -142,6 +144,9 @@ def add_parsers(sub) -> None:
                         help="lockstep action deadline in s")  # fmt: skip
     launch.add_argument("--watchdog", type=float, default=default_of(LaunchSettings, "watchdog_s"),
                         help="agent watchdog in s")  # fmt: skip
+    launch.add_argument("--agent-nice", type=int, default=default_of(LaunchSettings, "agent_nice"),
+                        help="the agents' CPU priority below the hub's and router's, 0..19: on one host the "
+                        "simulated pool must not wait for its controllers (default %(default)s)")  # fmt: skip
     launch.add_argument("--plot", help="PNG of the run")
     launch.add_argument("--dynamics", type=dynamics_arg, default=s.model.dynamics, help=DYNAMICS_HELP)
     launch.add_argument("--source", choices=("hub", "tracker", "camera"), default=default_of(LaunchSettings, "source"),
@@ -298,10 +303,14 @@ def cmd_agent(args: argparse.Namespace) -> int:
     from simhub.wire.session import client_session
 
     log_setup()
+    if not 0 <= args.nice <= 19:
+        raise ShoalError(f"--nice must be 0..19, got {args.nice!r}")
+    os.nice(args.nice)  # before Zenoh's threads start: they inherit it
     stop = stop_event()
     policy = load_policy(args.policy)
     with client_session(args.connect, f"shoal agent {args.id}", args.config) as session:
         counts = run_agent(session, args.id, policy, args.namespace, args.watchdog, stop)
+    counts["nice"] = os.nice(0)
     print(f"agent {args.id} stopped: {json.dumps(counts)}", flush=True)
     return 0
 
@@ -317,7 +326,8 @@ def cmd_launch(args: argparse.Namespace) -> int:
         fish=args.fish, policy=args.policy, mode=args.mode, steps=args.steps, duration_s=args.duration, seed=args.seed,
         listen=args.listen, record=args.record, record_in=args.record_in, radius_cm=args.radius, slots=args.slots,
         hz=args.hz,
-        deadline_s=args.deadline, watchdog_s=args.watchdog, plot=args.plot, source=args.source, secure=args.secure,
+        deadline_s=args.deadline, watchdog_s=args.watchdog, agent_nice=args.agent_nice,
+        plot=args.plot, source=args.source, secure=args.secure,
         respawn=args.respawn,
         hub_args=["--dynamics", args.dynamics] + (camera + heading if args.source == "tracker" else []),
         tracker_args=heading if tracker else [], view_port=args.view,

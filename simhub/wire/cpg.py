@@ -14,14 +14,18 @@ SAFE_STOP = STOP
 """The safe action (-1): CPG amplitude 0 on every joint, i.e. stop swimming. Not one of the 15 actions."""
 
 
+_AMPLITUDES, _OFFSETS, _FREQUENCIES = CPG_AMPLITUDE_RAD.tolist(), CPG_OFFSET_RAD.tolist(), CPG_FREQUENCY_HZ.tolist()
+"""Table I's CPG columns as Python floats, once: an agent builds one action's parameters per observation."""
+
+
 def cpg_parameters(action_index: int) -> dict:
     """The CPG parameters of an action index as sent on the wire (SAFE_STOP: amplitude, offset, f all 0)."""
     if action_index == SAFE_STOP:
         return {"amplitude_rad": [0.0, 0.0, 0.0], "offset_rad": [0.0, 0.0, 0.0], "frequency_hz": 0.0}
     return {
-        "amplitude_rad": CPG_AMPLITUDE_RAD[action_index].tolist(),
-        "offset_rad": CPG_OFFSET_RAD[action_index].tolist(),
-        "frequency_hz": float(CPG_FREQUENCY_HZ[action_index]),
+        "amplitude_rad": list(_AMPLITUDES[action_index]),
+        "offset_rad": list(_OFFSETS[action_index]),
+        "frequency_hz": _FREQUENCIES[action_index],
     }
 
 

@@ -21,6 +21,10 @@ DEFAULT_TLS_ENDPOINT = "tls/" + DEFAULT_ENDPOINT.partition("/")[2]
 """The same over TLS: where `shoal keys --tls` has the router listen unless told otherwise."""
 CONNECT_TIMEOUT_S = 5.0
 """How long a client waits for its router before giving up with an error."""
+OBSERVATIONS_EXPRESS = False
+"""Whether the observations the hub and the tracker publish, N in a row each step, are `express` (each written at
+once): not, so that Zenoh writes a step's observations in as few batches as it can (docs/benchmarks.md: at 100
+fish in real time the hub's tick median fell from 10-13 to 2-3 ms; lockstep step times within noise)."""
 
 
 def zenoh_config(
