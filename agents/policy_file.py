@@ -55,6 +55,40 @@ class PolicyWeights:
         return self.streams[0][0].shape[0]
 
 
+def ensemble_weights(members: Sequence[PolicyWeights]) -> PolicyWeights:
+    """One network whose 'mean'-rule output is the mean of `members`' (independently trained, the same shapes and
+    head): their streams side by side, and their shared value networks as one block-diagonal network whose last
+    layer averages them, so Q = V + A - mean(A) is the mean of the members' Q exactly."""
+    if not members:
+        raise ShoalError("an ensemble needs at least one member")
+    first = members[0]
+    shapes = [[w.shape[1:] for w, _ in m.streams] + [w.shape for w, _ in m.value] for m in members]
+    if any(m.head != first.head for m in members) or any(s != shapes[0] for s in shapes):
+        heads = [m.head for m in members]
+        raise ShoalError(f"ensemble members must share head and layer shapes, got heads {heads}, shapes {shapes}")
+    streams = [
+        (np.concatenate([m.streams[k][0] for m in members]), np.concatenate([m.streams[k][1] for m in members]))
+        for k in range(len(first.streams))
+    ]
+    value = []
+    for k in range(len(first.value)):
+        ws, bs = [m.value[k][0] for m in members], [m.value[k][1] for m in members]
+        if k == 0:  # the input is shared: the members' first layers side by side
+            w = np.concatenate(ws, axis=1)
+        else:  # each member's hidden units feed only its own next layer
+            w = np.zeros((sum(x.shape[0] for x in ws), sum(x.shape[1] for x in ws)), dtype=ws[0].dtype)
+            rows = cols = 0
+            for x in ws:
+                w[rows : rows + x.shape[0], cols : cols + x.shape[1]] = x
+                rows, cols = rows + x.shape[0], cols + x.shape[1]
+        b = np.concatenate(bs)
+        if k == len(first.value) - 1:  # the last layer: the mean of the members' outputs
+            w = np.mean(ws, axis=0) if k == 0 else np.concatenate(ws, axis=0) / len(members)
+            b = np.mean(bs, axis=0)
+        value.append((w, b))
+    return PolicyWeights(first.head, streams, value)
+
+
 def _dense_stack(x: np.ndarray, layers: list[tuple[np.ndarray, np.ndarray]], per_fish: bool) -> np.ndarray:
     for k, (w, b) in enumerate(layers):
         # Per fish: (..., N, 1, in) @ (N, in, out) -> (..., N, out), one small matmul per fish.

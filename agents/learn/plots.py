@@ -81,3 +81,39 @@ def plot_curves(curves: dict[str, np.ndarray], path: Path, title: str) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def plot_ensemble_training(
+    logs: list[list[dict]], path: Path, title: str, reference: dict | None, merged: dict | None, wall_s: float
+) -> Path:
+    """An ensemble's members' reward and greedy evaluations against wall time (they train side by side), the
+    classical controller's errors on the same seeds, and the merged policy's evaluation at the end (`wall_s`)."""
+    plt = _pyplot()
+    fig, (ax_r, ax_e) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
+    for k, log in enumerate(logs):
+        wall = np.array([float(row["wall_s"]) for row in log]) / 60.0
+        smooth = _smooth(np.array([float(row["reward"]) for row in log]), 200)
+        ax_r.plot(wall[len(wall) - len(smooth) :], smooth, color=f"C{k}", lw=2, label=f"member {k} (200-episode mean)")
+        evals = [row for row in log if "eval_err_t" in row]
+        t = [float(row["wall_s"]) / 60.0 for row in evals]
+        ax_e.plot(t, [float(row["eval_err_t"]) for row in evals], "o-", color=f"C{k}", ms=3, label=f"member {k} err_t")
+        ax_e.plot(t, [float(row["eval_err_f"]) for row in evals], "s--", color=f"C{k}", ms=3, label=f"member {k} err_f")
+    if reference:
+        for key, ls in (("err_t", "-"), ("err_f", "--")):
+            ax_e.axhline(reference[key], color="0.4", ls=ls, lw=1, label=f"classical {key}, same seeds")
+    if merged:
+        ax_e.plot([wall_s / 60.0], [merged["eval_err_t"]], "*", color="k", ms=12, label="merged policy err_t")
+        ax_e.plot([wall_s / 60.0], [merged["eval_err_f"]], "P", color="k", ms=10, label="merged policy err_f")
+    ax_r.set_ylabel("reward (cm, sum over the episode)")
+    ax_r.set_title(title)
+    ax_r.legend(fontsize=8)
+    ax_r.grid(alpha=0.3)
+    ax_e.set_yscale("log")
+    ax_e.set_ylabel("steady error (cm^2), selection seeds")
+    ax_e.set_xlabel("wall time (min)")
+    ax_e.legend(fontsize=7, ncol=2)
+    ax_e.grid(alpha=0.3, which="both")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

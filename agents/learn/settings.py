@@ -97,6 +97,9 @@ class TrainSettings:
     """On-board filter (agents.obs_filter): 1.0 = raw observations; below 1, exponential smoothing."""
     checkpoint_every: int = 10
     """Rounds of n_envs episodes between checkpoints."""
+    ensemble: int = 1
+    """Independently trained networks (seeds seed * ensemble + k) merged into one policy file whose fish average
+    all of their streams (agents.learn.ensemble): trained side by side, one a core, within the time budget."""
     init_from: str | None = None
     """Start the networks and optimisers from another run's checkpoint.pt (same algo and fish), e.g. to
     fine-tune a Table-I policy in a fitted F_s; episodes, exploration and the log start afresh."""
@@ -127,7 +130,7 @@ class TrainSettings:
             except ShoalError as e:
                 raise ShoalError(f"mixed_fish: {e} (0: every episode has n_fish fish)") from None
         for name in ("episodes", "n_envs", "checkpoint_every", "action_repeat", "episode_steps", "select_episodes",
-                     "select_steps"):  # fmt: skip
+                     "select_steps", "ensemble"):  # fmt: skip
             value = getattr(self, name)
             if isinstance(value, bool) or int(value) != value or value < 1:
                 raise ShoalError(f"{name} must be an integer >= 1, got {value!r}")
@@ -135,6 +138,9 @@ class TrainSettings:
             raise ShoalError(
                 f"episode_steps ({self.episode_steps}) must be a multiple of action_repeat ({self.action_repeat})"
             )
+        if self.ensemble > 1 and self.stream_rule != "mean":
+            raise ShoalError(f"ensemble={self.ensemble} averages the members' streams: it needs stream_rule 'mean', "
+                             f"got {self.stream_rule!r}")  # fmt: skip
         for name in ("select_every", "select_seed", "select_fish_episodes"):
             value = getattr(self, name)
             if isinstance(value, bool) or int(value) != value or value < 0:

@@ -57,6 +57,8 @@ class TrainResult:
     """The episode count at which the exported policy was taken (the best greedy evaluation)."""
     evaluations: int = 0
     """Greedy evaluations run during training."""
+    members: list[dict] | None = None
+    """An ensemble's members (seed, trained and exported episodes, wall time, policy file); None for one run."""
 
 
 def _epsilon(config, env_steps: int, total_env_steps: int) -> float:
@@ -187,8 +189,11 @@ class Trainer:
         resume: bool = False,
         progress: bool = True,
         config_overrides: dict | None = None,
+        bar_position: int | None = None,
     ) -> None:
         self.settings, self.out, self.progress = settings, Path(out_dir), progress
+        self.bar_position = bar_position
+        """The tqdm bar's line (an ensemble's member k: line k), None: the next free one."""
         self.checkpoint = self.out / "checkpoint.pt"
         cls = algorithm_class(settings.algo)
         config = cls.config_class()
@@ -267,8 +272,9 @@ class Trainer:
         s = self.settings
         start = time.perf_counter() - (self.log[-1]["wall_s"] if self.log else 0.0)
         budget = s.time_budget_s
-        bar = tqdm(total=s.episodes, initial=self.episodes_done, desc=f"train {s.algo}", unit="ep",
-                   disable=not self.progress)  # fmt: skip
+        desc = f"train {s.algo}" + ("" if self.bar_position is None else f" seed {s.seed}")
+        bar = tqdm(total=s.episodes, initial=self.episodes_done, desc=desc, unit="ep", disable=not self.progress,
+                   position=self.bar_position)  # fmt: skip
         while self.episodes_done < s.episodes and not (budget and time.perf_counter() - start > budget):
             rewards, losses, eps = self._round()
             round_index = self.episodes_done // s.n_envs
@@ -373,5 +379,10 @@ def train(
     progress: bool = True,
     config_overrides: dict | None = None,
 ) -> TrainResult:
-    """Train `settings.algo` and write its files to `out_dir` (see the module docstring)."""
+    """Train `settings.algo` and write its files to `out_dir` (see the module docstring); an ensemble
+    (`settings.ensemble` > 1) trains its members side by side (agents.learn.ensemble)."""
+    if settings.ensemble > 1:
+        from agents.learn.ensemble import train_ensemble
+
+        return train_ensemble(settings, out_dir, resume, progress, config_overrides)
     return Trainer(settings, out_dir, resume, progress, config_overrides).run()

@@ -124,6 +124,11 @@ def cmd_train(args: argparse.Namespace) -> int:
         if result.evaluations
         else "exported the last policy (no greedy evaluation ran)"
     )
+    if result.members:
+        chosen = "merged " + ", ".join(
+            f"member {m['member']} (seed {m['seed']}: {m['trained_episodes']} episodes, exported at episode "
+            f"{m['exported_episodes']})" for m in result.members
+        )  # fmt: skip
     print(
         f"trained {args.algo}: {result.episodes} episodes in {result.wall_s:.1f} s; {chosen}; "
         f"last-10% mean episode reward {result.final_reward:.1f}\n"

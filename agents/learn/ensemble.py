@@ -1,0 +1,126 @@
+"""An ensemble training: `ensemble` members of one recipe trained side by side, merged into one policy file.
+
+Member k trains with seed `seed * ensemble + k` into OUT/member{k}/ (its own train.csv, curve.png,
+checkpoint.pt, evaluated/ and selected policy.npz, as a single run writes them) under its share of
+the time budget, one member a core; OUT/policy.npz is the members' selected networks merged by
+`agents.policy_file.ensemble_weights` (every fish averages all members' streams: the mean of their
+Q values), greedily evaluated on the selection seeds once more. OUT/train.csv holds every member's
+rows with a `member` column, OUT/curve.png draws them against wall time, OUT/ensemble.json says
+which checkpoint of which member went in and what the merged policy scored.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import multiprocessing
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, replace
+from pathlib import Path
+
+from agents.learn.greedy_eval import evaluate_policy
+from agents.learn.settings import TrainSettings
+from agents.policy_file import ensemble_weights, load_policy_file, save_policy
+from simhub.errors import ShoalError
+
+MERGE_RESERVE = 0.05
+"""The share of the time budget kept for merging and evaluating the ensemble: members train for the rest."""
+
+
+def member_settings(settings: TrainSettings, k: int) -> TrainSettings:
+    """Member k's run: the same recipe, seed `seed * ensemble + k`, the budget less the merge's reserve."""
+    budget = settings.time_budget_s * (1.0 - MERGE_RESERVE)
+    return replace(settings, ensemble=1, seed=settings.seed * settings.ensemble + k, time_budget_s=budget)
+
+
+def _train_member(settings: TrainSettings, out: Path, resume: bool, progress: bool, overrides: dict | None, k: int):
+    from agents.learn.train import Trainer
+
+    return Trainer(settings, out, resume, progress, overrides, bar_position=k).run()
+
+
+def train_ensemble(
+    settings: TrainSettings, out_dir: str | Path, resume: bool = False, progress: bool = True,
+    config_overrides: dict | None = None,
+):  # fmt: skip
+    """Train the members side by side, merge them into OUT/policy.npz, evaluate it; a TrainResult for the ensemble."""
+    from agents.learn.train import RESUME_KEYS, TrainResult
+
+    out = Path(out_dir)
+    members = [member_settings(settings, k) for k in range(settings.ensemble)]
+    dirs = [out / f"member{k}" for k in range(settings.ensemble)]
+    started = [d for d in dirs if (d / "checkpoint.pt").exists()]
+    if started and not resume:
+        raise ShoalError(f"{out} already holds a training run; pass --resume or choose another --out")
+    recorded = out / "ensemble_settings.json"
+    if resume and recorded.exists():
+        before = json.loads(recorded.read_text())
+        changed = [k for k in ("ensemble", *RESUME_KEYS) if k in before and before[k] != asdict(settings)[k]]
+        if changed:
+            raise ShoalError(f"cannot resume {out}: it was trained with other {', '.join(changed)} "
+                             f"({', '.join(f'{k}={before[k]!r}' for k in changed)})")  # fmt: skip
+    out.mkdir(parents=True, exist_ok=True)
+    recorded.write_text(json.dumps(asdict(settings), indent=2))
+    start = time.perf_counter()
+    workers = max(1, min(settings.ensemble, os.cpu_count() or 1))
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        futures = [
+            pool.submit(_train_member, s, d, resume and (d / "checkpoint.pt").exists(), progress, config_overrides, k)
+            for k, (s, d) in enumerate(zip(members, dirs, strict=True))
+        ]
+        results = [f.result() for f in futures]
+    policies = [load_policy_file(r.policy_path) for r in results]
+    merged = ensemble_weights([p.weights for p in policies])
+    member_info = [
+        {"member": k, "seed": s.seed, "exported_episodes": r.exported_episodes, "trained_episodes": r.episodes,
+         "wall_s": round(r.wall_s, 1), "policy": str(r.policy_path.relative_to(out))}
+        for k, (s, r) in enumerate(zip(members, results, strict=True))
+    ]  # fmt: skip
+    extra = {"name": f"{settings.algo}-seed{settings.seed}-ensemble{settings.ensemble}", "training": asdict(settings),
+             "members": member_info, "episodes": sum(r.exported_episodes for r in results),
+             "trained_episodes": sum(r.episodes for r in results), **settings.runtime_meta()}  # fmt: skip
+    policy_path = save_policy(out / "policy.npz", merged, settings.algo, extra=extra, stream_rule=settings.stream_rule)
+    evaluation = None
+    if settings.select_every:
+        s = settings
+        evaluation = evaluate_policy(load_policy_file(policy_path), s.select_seed, s.model(), s.select_episodes,
+                                     s.select_steps, s.select_collision_cm2, s.select_fish_episodes)  # fmt: skip
+    wall = time.perf_counter() - start
+    logs = [_read_log(d / "train.csv") for d in dirs]
+    _write_log(out / "train.csv", logs)
+    from agents.learn.plots import plot_ensemble_training
+
+    reference = json.loads((dirs[0] / "settings.json").read_text()).get("classical")
+    title = f"{settings.algo}, {settings.n_fish} fish, seed {settings.seed}, {settings.ensemble} members"
+    plot_ensemble_training(logs, out / "curve.png", title, reference, evaluation.row() if evaluation else None, wall)
+    summary = {"members": member_info, "wall_s": round(wall, 1),
+               "ensemble_evaluation": evaluation.row() if evaluation else None,
+               "member_evaluations": [_best_row(log) for log in logs]}  # fmt: skip
+    (out / "ensemble.json").write_text(json.dumps(summary, indent=1))
+    final_reward = sum(r.final_reward for r in results) / len(results)
+    return TrainResult(out, policy_path, sum(r.episodes for r in results), wall, final_reward,
+                       sum(r.exported_episodes for r in results), sum(r.evaluations for r in results),
+                       member_info)  # fmt: skip
+
+
+def _read_log(path: Path) -> list[dict]:
+    """A member's train.csv: its rows, the cells as written (an evaluation's columns only where it ran)."""
+    with open(path, newline="") as f:
+        return [{k: v for k, v in row.items() if v != ""} for row in csv.DictReader(f)]
+
+
+def _write_log(path: Path, logs: list[list[dict]]) -> None:
+    rows = [{"member": k, **row} for k, log in enumerate(logs) for row in log]
+    fields = list(dict.fromkeys(key for row in rows for key in row))
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=fields)
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def _best_row(log: list[dict]) -> dict | None:
+    evals = [row for row in log if "eval_score" in row]
+    return min(evals, key=lambda row: float(row["eval_score"])) if evals else None
