@@ -38,6 +38,7 @@ def test_train_then_eval_the_exported_policy(tmp_path):
     )
     assert done.returncode == 0, done.stderr
     assert {"train.csv", "curve.png", "checkpoint.pt", "policy.npz", "settings.json"} <= {p.name for p in out.iterdir()}
+    assert "note: the time budget" not in done.stdout  # every episode ran
     again = shoal("train", "--algo", "dqn", "--episodes", "16", "--out", str(out))
     assert again.returncode == 2 and "already holds a training run" in again.stderr
     ev = shoal(
@@ -49,6 +50,18 @@ def test_train_then_eval_the_exported_policy(tmp_path):
     for r in rows:
         assert ROW_KEYS <= set(r) and r["episodes"] == 2
         assert all(f"{k}_std" in r for k in ("err_t", "err_f", "err_t_rms", "err_f_rms"))
+
+
+def test_a_run_the_time_budget_cuts_short_says_so_and_resumes_with_a_larger_one(tmp_path):
+    out = tmp_path / "run"
+    args = ("train", "--algo", "dqn", "--episodes", "32", "--envs", "16", "--out", str(out), "--set", "warmup=500",
+            "--set", "select_every=0")  # fmt: skip
+    cut = shoal(*args, "--time-budget", "0.001")
+    assert cut.returncode == 0, cut.stderr
+    assert "note: the time budget (0.001 s) ended training at 16 of 32 episodes" in cut.stdout
+    more = shoal(*args, "--time-budget", "600", "--resume")
+    assert more.returncode == 0, more.stderr
+    assert "trained dqn: 32 episodes" in more.stdout and "note: the time budget" not in more.stdout
 
 
 def test_a_run_can_start_from_another_runs_checkpoint_in_another_model(tmp_path):

@@ -34,7 +34,8 @@ class TrainSettings:
     episodes: int = 24_000
     """Training episodes of 300 steps, 64 at a time (the paper: 1500; exploration decays over the first sixth)."""
     time_budget_s: float = 900.0
-    """A cap: stop after this much wall time, evaluations included, if the episodes are not done (0: none)."""
+    """A cap, checked after each round (so at least one runs): stop after this much wall time, evaluations included,
+    if the episodes are not done (0: none)."""
     seed: int = 0
     """Seed of the pool, the networks and exploration."""
     n_envs: int = 64

@@ -275,7 +275,7 @@ class Trainer:
         desc = f"train {s.algo}" + ("" if self.bar_position is None else f" seed {s.seed}")
         bar = tqdm(total=s.episodes, initial=self.episodes_done, desc=desc, unit="ep", disable=not self.progress,
                    position=self.bar_position)  # fmt: skip
-        while self.episodes_done < s.episodes and not (budget and time.perf_counter() - start > budget):
+        while self.episodes_done < s.episodes and not (budget and self.log and time.perf_counter() - start > budget):
             rewards, losses, eps = self._round()
             round_index = self.episodes_done // s.n_envs
             wall = time.perf_counter() - start

@@ -134,6 +134,13 @@ def cmd_train(args: argparse.Namespace) -> int:
         f"last-10% mean episode reward {result.final_reward:.1f}\n"
         f"policy {result.policy_path}; log {result.out_dir / 'train.csv'}; curve {result.out_dir / 'curve.png'}"
     )
+    reached = [m["trained_episodes"] for m in result.members] if result.members else [result.episodes]
+    if min(reached) < settings.episodes:
+        print(
+            f"note: the time budget ({settings.time_budget_s:g} s) ended training at {min(reached)} of "
+            f"{settings.episodes} episodes; a slower host trains fewer in the same time (docs/learning.md): "
+            f"--resume with a larger --time-budget continues it"
+        )
     return 0
 
 
