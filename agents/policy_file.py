@@ -289,6 +289,34 @@ def save_policy(
     return path
 
 
+ENSEMBLE_SAME_META = ("algorithm", "head", "stream_rule", "obs_smoothing", "neighbours")
+"""What every member of a merged policy file must share: how the merged file is run."""
+
+
+def save_ensemble(path: str | Path, members: Sequence[str | Path]) -> Path:
+    """Merge policy files (`ensemble_weights`) into one at `path`, every fish the mean of all their streams; its meta
+    is the first member's with the members' names, paths and exported episodes; ShoalError if they differ in
+    ENSEMBLE_SAME_META or their 'mean' stream rule."""
+    policies = [load_policy_file(m) for m in members]
+    first = policies[0].meta if policies else {}
+    for m, policy in zip(members, policies, strict=True):
+        for key in ENSEMBLE_SAME_META:
+            if policy.meta.get(key) != first.get(key):
+                raise ShoalError(f"policy file {m} has {key} {policy.meta.get(key)!r}, the first member "
+                                 f"{members[0]} {first.get(key)!r}: ensemble members must share it")  # fmt: skip
+        if policy.stream_rule != "mean":
+            raise ShoalError(f"policy file {m} has stream rule {policy.stream_rule!r}: an ensemble averages streams "
+                             f"('mean')")  # fmt: skip
+    weights = ensemble_weights([p.weights for p in policies])
+    fixed = {"format", "format_version", "algorithm", "head", "obs_layout_version", "obs_fields", "feature_version",
+             "n_actions", "action_table", "n_streams", "stream_rule"}  # fmt: skip
+    extra = {k: v for k, v in first.items() if k not in fixed}
+    extra["name"] = f"ensemble of {len(policies)}"
+    extra["members"] = [{"name": p.name, "path": str(m), "episodes": p.meta.get("episodes")}
+                        for m, p in zip(members, policies, strict=True)]  # fmt: skip
+    return save_policy(path, weights, first["algorithm"], extra=extra, stream_rule="mean")
+
+
 def _check(meta: dict, key: str, expected, path: Path, what: str) -> None:
     got = meta.get(key)
     if got != expected:

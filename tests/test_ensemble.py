@@ -92,3 +92,24 @@ def test_an_ensemble_run_trains_its_members_and_merges_their_selected_networks(t
 
     with pytest.raises(ShoalError, match="other ensemble, seed"):
         train(replace(settings, ensemble=3, seed=0), tmp_path, resume=True, progress=False, config_overrides=quick)
+
+
+def test_shoal_ensemble_merges_policy_files_and_refuses_ones_that_differ_in_one_line(tmp_path):
+    import shutil
+    import subprocess
+    import sys
+
+    shoal = [shutil.which("shoal")] if shutil.which("shoal") else [sys.executable, "-m", "shoal.cli"]
+    out = tmp_path / "merged.npz"
+    done = subprocess.run([*shoal, "ensemble", "-o", str(out), "agents/policies/default.npz",
+                           "agents/policies/mixed.npz"], capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    merged, members = load_policy(out), [load_policy("default"), load_policy("mixed")]
+    assert [m["path"] for m in merged.meta["members"]] == ["agents/policies/default.npz", "agents/policies/mixed.npz"]
+    obs = _obs(4, seed=9)
+    np.testing.assert_allclose(merged.q_values(obs), np.mean([m.q_values(obs) for m in members], axis=0), atol=1e-9)
+    mod_rule = "docs/runtime/default-8000ep-2026-12-13.npz"  # fish i uses stream i mod 3
+    bad = subprocess.run([*shoal, "ensemble", "-o", str(tmp_path / "x.npz"), "agents/policies/default.npz", mod_rule],
+                         capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert bad.returncode != 0 and not (tmp_path / "x.npz").exists()
+    assert bad.stderr.count("\n") == 1 and "stream_rule" in bad.stderr and "must share it" in bad.stderr

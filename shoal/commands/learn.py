@@ -1,4 +1,4 @@
-"""The learning subcommands: train, reproduce (the Table II analogue), and dynamics (F_s fit and report)."""
+"""The learning subcommands: train, ensemble, reproduce (the Table II analogue), and dynamics (F_s fit and report)."""
 
 from __future__ import annotations
 
@@ -68,6 +68,11 @@ def add_parsers(sub) -> None:
     rep.add_argument("--table-only", action="store_true",
                      help="train nothing: tabulate the runs finished in OUT (a look at a run still going)")  # fmt: skip
     rep.set_defaults(func=cmd_reproduce)
+
+    ens = sub.add_parser("ensemble", help="merge policy files into one whose fish average all their streams")
+    ens.add_argument("members", nargs="+", help="policy files of one algorithm, head and stream rule 'mean'")
+    ens.add_argument("-o", "--output", required=True, help="policy file to write (.npz)")
+    ens.set_defaults(func=cmd_ensemble)
 
     f = FitSettings()
     dyn = sub.add_parser("dynamics", help="F_s: fit the fish's motion model from recordings; report it")
@@ -141,6 +146,15 @@ def cmd_train(args: argparse.Namespace) -> int:
             f"{settings.episodes} episodes; a slower host trains fewer in the same time (docs/learning.md): "
             f"--resume with a larger --time-budget continues it"
         )
+    return 0
+
+
+def cmd_ensemble(args: argparse.Namespace) -> int:
+    """Merge policy files into one ensemble policy file (numpy only)."""
+    from agents.policy_file import save_ensemble
+
+    path = save_ensemble(args.output, args.members)
+    print(f"ensemble of {len(args.members)} policies ({', '.join(args.members)}) written to {path}")
     return 0
 
 
