@@ -258,13 +258,11 @@ class NumpyPolicy:
             self.obs_filter.reset()
 
 
-def save_policy(
-    path: str | Path, weights: PolicyWeights, algorithm: str, extra: dict | None = None, stream_rule: str = "mod"
-) -> Path:
-    """Write a policy file (.npz) and return its path."""
+def _file_meta(weights: PolicyWeights, algorithm: str, stream_rule: str) -> dict:
+    """What every policy file's meta says of its format, network, observation layout and action table."""
     if stream_rule not in STREAM_RULES:
         raise ShoalError(f"stream_rule must be one of {', '.join(STREAM_RULES)}, got {stream_rule!r}")
-    meta = {
+    return {
         "format": POLICY_FORMAT,
         "format_version": POLICY_FORMAT_VERSION,
         "algorithm": algorithm,
@@ -276,8 +274,14 @@ def save_policy(
         "action_table": action_table(),
         "n_streams": weights.n_streams,
         "stream_rule": STREAM_RULES[stream_rule],
-        **(extra or {}),
     }
+
+
+def save_policy(
+    path: str | Path, weights: PolicyWeights, algorithm: str, extra: dict | None = None, stream_rule: str = "mod"
+) -> Path:
+    """Write a policy file (.npz) and return its path."""
+    meta = {**_file_meta(weights, algorithm, stream_rule), **(extra or {})}
     arrays: dict[str, np.ndarray] = {"meta": np.array(json.dumps(meta))}
     for group, layers in (("streams", weights.streams), ("value", weights.value)):
         for k, (w, b) in enumerate(layers):
@@ -293,10 +297,10 @@ ENSEMBLE_SAME_META = ("algorithm", "head", "stream_rule", "obs_smoothing", "neig
 """What every member of a merged policy file must share: how the merged file is run."""
 
 
-def save_ensemble(path: str | Path, members: Sequence[str | Path]) -> Path:
+def save_ensemble(path: str | Path, members: Sequence[str | Path], extra: dict | None = None) -> Path:
     """Merge policy files (`ensemble_weights`) into one at `path`, every fish the mean of all their streams; its meta
-    is the first member's with the members' names, paths and exported episodes; ShoalError if they differ in
-    ENSEMBLE_SAME_META or their 'mean' stream rule."""
+    is the first member's with the members' names, paths and exported episodes, then `extra`; ShoalError if they
+    differ in ENSEMBLE_SAME_META or their 'mean' stream rule."""
     policies = [load_policy_file(m) for m in members]
     first = policies[0].meta if policies else {}
     for m, policy in zip(members, policies, strict=True):
@@ -308,13 +312,12 @@ def save_ensemble(path: str | Path, members: Sequence[str | Path]) -> Path:
             raise ShoalError(f"policy file {m} has stream rule {policy.stream_rule!r}: an ensemble averages streams "
                              f"('mean')")  # fmt: skip
     weights = ensemble_weights([p.weights for p in policies])
-    fixed = {"format", "format_version", "algorithm", "head", "obs_layout_version", "obs_fields", "feature_version",
-             "n_actions", "action_table", "n_streams", "stream_rule"}  # fmt: skip
-    extra = {k: v for k, v in first.items() if k not in fixed}
-    extra["name"] = f"ensemble of {len(policies)}"
-    extra["members"] = [{"name": p.name, "path": str(m), "episodes": p.meta.get("episodes")}
-                        for m, p in zip(members, policies, strict=True)]  # fmt: skip
-    return save_policy(path, weights, first["algorithm"], extra=extra, stream_rule="mean")
+    fixed = _file_meta(weights, first["algorithm"], "mean")  # the merged file's own, not the first member's
+    meta = {k: v for k, v in first.items() if k not in fixed}
+    meta["name"] = f"ensemble of {len(policies)}"
+    meta["members"] = [{"name": p.name, "path": str(m), "episodes": p.meta.get("episodes")}
+                       for m, p in zip(members, policies, strict=True)]  # fmt: skip
+    return save_policy(path, weights, first["algorithm"], extra={**meta, **(extra or {})}, stream_rule="mean")
 
 
 def _check(meta: dict, key: str, expected, path: Path, what: str) -> None:

@@ -3,7 +3,7 @@
 Member k trains with seed `seed * ensemble + k` into OUT/member{k}/ (its own train.csv, curve.png,
 checkpoint.pt, evaluated/ and selected policy.npz, as a single run writes them) under its share of
 the time budget, one member a core; OUT/policy.npz is the members' selected networks merged by
-`agents.policy_file.ensemble_weights` (every fish averages all members' streams: the mean of their
+`agents.policy_file.save_ensemble` (every fish averages all members' streams: the mean of their
 Q values), greedily evaluated on the selection seeds once more. OUT/train.csv holds every member's
 rows with a `member` column, OUT/curve.png draws them against wall time, OUT/ensemble.json says
 which checkpoint of which member went in and what the merged policy scored.
@@ -22,7 +22,7 @@ from pathlib import Path
 
 from agents.learn.greedy_eval import evaluate_policy
 from agents.learn.settings import TrainSettings
-from agents.policy_file import ensemble_weights, load_policy_file, save_policy
+from agents.policy_file import load_policy_file, save_ensemble
 from simhub.errors import ShoalError
 
 MERGE_RESERVE = 0.05
@@ -46,7 +46,7 @@ def train_ensemble(
     config_overrides: dict | None = None,
 ):  # fmt: skip
     """Train the members side by side, merge them into OUT/policy.npz, evaluate it; a TrainResult for the ensemble."""
-    from agents.learn.train import RESUME_KEYS, TrainResult
+    from agents.learn.train import RESUME_KEYS, TrainResult, _write_csv
 
     out = Path(out_dir)
     members = [member_settings(settings, k) for k in range(settings.ensemble)]
@@ -72,8 +72,6 @@ def train_ensemble(
             for k, (s, d) in enumerate(zip(members, dirs, strict=True))
         ]
         results = [f.result() for f in futures]
-    policies = [load_policy_file(r.policy_path) for r in results]
-    merged = ensemble_weights([p.weights for p in policies])
     member_info = [
         {"member": k, "seed": s.seed, "exported_episodes": r.exported_episodes, "trained_episodes": r.episodes,
          "wall_s": round(r.wall_s, 1), "policy": str(r.policy_path.relative_to(out))}
@@ -82,7 +80,7 @@ def train_ensemble(
     extra = {"name": f"{settings.algo}-seed{settings.seed}-ensemble{settings.ensemble}", "training": asdict(settings),
              "members": member_info, "episodes": sum(r.exported_episodes for r in results),
              "trained_episodes": sum(r.episodes for r in results), **settings.runtime_meta()}  # fmt: skip
-    policy_path = save_policy(out / "policy.npz", merged, settings.algo, extra=extra, stream_rule=settings.stream_rule)
+    policy_path = save_ensemble(out / "policy.npz", [r.policy_path for r in results], extra=extra)
     evaluation = None
     if settings.select_every:
         s = settings
@@ -90,7 +88,7 @@ def train_ensemble(
                                      s.select_steps, s.select_collision_cm2, s.select_fish_episodes)  # fmt: skip
     wall = time.perf_counter() - start
     logs = [_read_log(d / "train.csv") for d in dirs]
-    _write_log(out / "train.csv", logs)
+    _write_csv(out / "train.csv", [{"member": k, **row} for k, log in enumerate(logs) for row in log])
     from agents.learn.plots import plot_ensemble_training
 
     reference = json.loads((dirs[0] / "settings.json").read_text()).get("classical")
@@ -110,15 +108,6 @@ def _read_log(path: Path) -> list[dict]:
     """A member's train.csv: its rows, the cells as written (an evaluation's columns only where it ran)."""
     with open(path, newline="") as f:
         return [{k: v for k, v in row.items() if v != ""} for row in csv.DictReader(f)]
-
-
-def _write_log(path: Path, logs: list[list[dict]]) -> None:
-    rows = [{"member": k, **row} for k, log in enumerate(logs) for row in log]
-    fields = list(dict.fromkeys(key for row in rows for key in row))
-    with open(path, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=fields)
-        writer.writeheader()
-        writer.writerows(rows)
 
 
 def _best_row(log: list[dict]) -> dict | None:
