@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from agents.learn.common import EnsembleMLP, export_mlp, mlp
+from agents.learn.common import EnsembleMLP, export_mlp, load_mlp, mlp
 from agents.learn.value_based import ValueBased, ValueConfig
 from agents.policy_file import PolicyWeights
 from simhub.actions import N_ACTIONS
@@ -46,3 +46,7 @@ class C2VDN(ValueBased):
 
     def export(self) -> PolicyWeights:
         return PolicyWeights("dueling", self.online["advantage"].export(), export_mlp(self.online["value"]))
+
+    def _load_online(self, weights: PolicyWeights) -> None:
+        self.online["advantage"].load(weights.streams)
+        load_mlp(self.online["value"], weights.value)

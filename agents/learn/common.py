@@ -19,6 +19,7 @@ from torch import nn
 
 from agents.policy_file import PolicyWeights
 from simhub.actions import N_ACTIONS
+from simhub.errors import ShoalError
 
 
 @dataclass(frozen=True)
@@ -101,6 +102,10 @@ class EnsembleMLP(nn.Module):
             (lay.weight.detach().cpu().numpy().copy(), lay.bias.detach().cpu().numpy().copy()) for lay in self.layers
         ]
 
+    def load(self, layers: list[tuple[np.ndarray, np.ndarray]]) -> None:
+        """Set the layers from `export`'s arrays (the same shapes, or one line naming the first that differs)."""
+        _load_layers([(lay.weight, lay.bias) for lay in self.layers], layers, transpose=False)
+
 
 def mlp(n_in: int, hidden: int, n_out: int) -> nn.Sequential:
     """A shared MLP: in -> hidden -> hidden -> out, ReLU between."""
@@ -116,6 +121,27 @@ def export_mlp(net: nn.Sequential) -> list[tuple[np.ndarray, np.ndarray]]:
         for m in net
         if isinstance(m, nn.Linear)
     ]
+
+
+def load_mlp(net: nn.Sequential, layers: list[tuple[np.ndarray, np.ndarray]]) -> None:
+    """Set a shared MLP's dense layers from `export_mlp`'s arrays."""
+    _load_layers([(m.weight, m.bias) for m in net if isinstance(m, nn.Linear)], layers, transpose=True)
+
+
+def _load_layers(params: list, layers: list[tuple[np.ndarray, np.ndarray]], transpose: bool) -> None:
+    if len(layers) != len(params):
+        raise ShoalError(f"the policy file has {len(layers)} layers where the network has {len(params)}")
+    with torch.no_grad():
+        for k, ((weight, bias), (w, b)) in enumerate(zip(params, layers, strict=True)):
+            w = np.asarray(w, dtype=np.float32)
+            w = w.T if transpose else w
+            if w.shape != tuple(weight.shape) or np.shape(b) != tuple(bias.shape):
+                raise ShoalError(
+                    f"layer {k} of the policy file is {w.shape}, {np.shape(b)}; the network's is "
+                    f"{tuple(weight.shape)}, {tuple(bias.shape)}"
+                )
+            weight.copy_(torch.from_numpy(np.ascontiguousarray(w)))
+            bias.copy_(torch.from_numpy(np.asarray(b, dtype=np.float32)))
 
 
 def soft_update(target: nn.Module, online: nn.Module, tau: float) -> None:
@@ -229,6 +255,12 @@ class Algorithm(ABC):
     @abstractmethod
     def modules(self) -> dict[str, nn.Module | torch.optim.Optimizer]:
         """Everything a checkpoint must hold, by name."""
+
+    def load_weights(self, weights: PolicyWeights) -> None:
+        """Start from a policy file's networks (fine-tuning); only algorithms whose file holds every network can."""
+        raise ShoalError(
+            f"{self.name} cannot start from a policy file (its critic is not in the file); pass a checkpoint.pt"
+        )
 
     def state_dict(self) -> dict:
         """Networks and optimisers, for a checkpoint."""

@@ -102,8 +102,9 @@ class TrainSettings:
     """Independently trained networks (seeds seed * ensemble + k) merged into one policy file whose fish average
     all of their streams (agents.learn.ensemble): trained side by side, one a core, within the time budget."""
     init_from: str | None = None
-    """Start the networks and optimisers from another run's checkpoint.pt (same algo and fish), e.g. to
-    fine-tune a Table-I policy in a fitted F_s; episodes, exploration and the log start afresh."""
+    """Start from another run's checkpoint.pt (networks and optimisers) or a policy file, by path or shipped name
+    (networks only; same algo and fish), e.g. to fine-tune a Table-I policy in a fitted F_s or the shipped default
+    under other starts; episodes, exploration and the log start afresh."""
 
     @property
     def mixed_counts(self) -> tuple[int, ...]:

@@ -39,6 +39,8 @@ from agents.registry import load_policy
 from simhub.core import Pool
 from simhub.errors import ShoalError
 
+POLICY_FILE_NAMES = ("default", "mixed")
+"""Shipped policy files `--init` takes by name."""
 CHECKPOINT_FORMAT = "shoal-checkpoint"
 CHECKPOINT_VERSION = 1
 
@@ -216,11 +218,7 @@ class Trainer:
         self.model = settings.model()
         self.reference: dict | None = None
         if state is None and settings.init_from is not None:
-            # Another run's networks to start from: the same algorithm and number of agents, any model.
-            initial = _load_checkpoint(
-                Path(settings.init_from), settings, ("algo", "n_fish", "obs_smoothing"), "cannot start from --init"
-            )
-            self.algo.load_state_dict(initial["algo_state"])
+            self._start_from(settings.init_from)
         if state is not None:
             self._restore(state)
         elif settings.select_every:
@@ -250,6 +248,21 @@ class Trainer:
         self.vector_steps = 0
         self.updates = 0
         self.window = NStepWindow(config.n_step, self.algo.config.gamma)
+
+    def _start_from(self, init_from: str) -> None:
+        """Another run's networks to start from (the same algorithm and number of agents, any model): a checkpoint.pt
+        (networks and optimiser) or a policy file, by path or shipped name (networks; a fresh optimiser)."""
+        if not init_from.endswith(".npz") and init_from not in POLICY_FILE_NAMES:
+            initial = _load_checkpoint(
+                Path(init_from), self.settings, ("algo", "n_fish", "obs_smoothing"), "cannot start from --init"
+            )
+            self.algo.load_state_dict(initial["algo_state"])
+            return
+        policy = load_policy(init_from)
+        algorithm = policy.meta.get("algorithm")
+        if algorithm != self.settings.algo:
+            raise ShoalError(f"cannot start from --init {init_from}: a {algorithm} policy, not {self.settings.algo}")
+        self.algo.load_weights(policy.weights)
 
     def _restore(self, state: dict) -> None:
         self.algo.load_state_dict(state["algo_state"])

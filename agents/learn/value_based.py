@@ -19,6 +19,7 @@ from torch import nn
 from agents.learn.common import Algorithm, BaseConfig, Batch, EnsembleMLP, soft_update
 from agents.policy_file import PolicyWeights
 from simhub.actions import N_ACTIONS
+from simhub.errors import ShoalError
 
 
 @dataclass(frozen=True)
@@ -80,6 +81,23 @@ class ValueBased(Algorithm):
     def modules(self) -> dict:
         return {"online": self.online, "target": self.target, "optimiser": self.optimiser}
 
+    def load_weights(self, weights: PolicyWeights) -> None:
+        """Online and target networks from a policy file's (the optimiser starts afresh)."""
+        head = self.export().head
+        if weights.head != head:
+            raise ShoalError(f"{self.name} needs a policy file with a {head!r} network, got {weights.head!r}")
+        if weights.n_streams != self.n_agents:
+            raise ShoalError(
+                f"the policy file has {weights.n_streams} streams, this run trains {self.n_agents} agents "
+                "(an ensemble's merged file cannot be fine-tuned: start from one of its members)"
+            )
+        self._load_online(weights)
+        self.target.load_state_dict(self.online.state_dict())
+
+    @abstractmethod
+    def _load_online(self, weights: PolicyWeights) -> None:
+        """Set the online networks from checked weights."""
+
 
 class IndependentQ(ValueBased):
     """Each agent's own Q network, Q_i(o_i, a) (one stream per agent); VDN and DQN differ only in the TD error."""
@@ -92,3 +110,6 @@ class IndependentQ(ValueBased):
 
     def export(self) -> PolicyWeights:
         return PolicyWeights("q", self.online["q"].export())
+
+    def _load_online(self, weights: PolicyWeights) -> None:
+        self.online["q"].load(weights.streams)

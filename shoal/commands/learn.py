@@ -45,7 +45,8 @@ def add_parsers(sub) -> None:
     train.add_argument("--formations", choices=SLOT_SAMPLING, default=t.slot_sampling,
                        help=f"slot arcs per episode (default {t.slot_sampling})")  # fmt: skip
     train.add_argument("--dynamics", type=dynamics_arg, default=t.dynamics, help=DYNAMICS_HELP)
-    train.add_argument("--init", help="start from another run's checkpoint.pt (fine-tuning), same algo and fish")
+    train.add_argument("--init", help="start from another run's checkpoint.pt or a policy file (a path, default or "
+                       "mixed): fine-tuning, same algo and fish")  # fmt: skip
     train.add_argument("--set", action="append", metavar="KEY=VALUE",
                        help="override a training setting or hyperparameter, e.g. gamma=0.99 (JSON values)")  # fmt: skip
     train.set_defaults(func=cmd_train)
