@@ -61,3 +61,21 @@ def features_one(values: Sequence[float]) -> np.ndarray:
     raw = (v[0], v[1], v[2] / 10.0, (v[3] - v[9]) / 10.0, (v[4] - v[10]) / 10.0, v[5], v[6],
            math.cos(v[7]), math.sin(v[7]), math.cos(v[8]), math.sin(v[8]), v[9] / 100.0, v[10] / 100.0)  # fmt: skip
     return np.array([[hi if a > hi else lo if a < lo else a for a in raw]], dtype=np.float32)
+
+
+def observation_of(feats: np.ndarray) -> np.ndarray:
+    """(..., 13) features back to (..., 11) observations: exact but for float32 rounding and the +-10 clip (a
+    distance error beyond 100 cm, d_i beyond 100 cm). What a teacher acting on observations needs of a replay batch."""
+    f = np.asarray(feats, dtype=np.float64)
+    d_hat = f[..., 11:13] * 100.0
+    return np.concatenate(
+        [
+            f[..., 0:2],
+            f[..., 2:3] * 10.0,
+            f[..., 3:5] * 10.0 + d_hat,
+            f[..., 5:7],
+            np.arctan2(f[..., [8, 10]], f[..., [7, 9]]),
+            d_hat,
+        ],
+        axis=-1,
+    )

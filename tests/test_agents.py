@@ -287,3 +287,53 @@ def test_mixed_fish_takes_a_list_and_the_rounds_cycle_through_every_count(tmp_pa
         apply_overrides(TrainSettings(), {"mixed_fish": [4, "a"]})
     with pytest.raises(ShoalError, match=r"mixed_fish: number of fish must be an integer >= 2, got 1"):
         TrainSettings(mixed_fish=(4, 1))
+
+
+def test_observation_of_inverts_features_where_the_classical_law_reads_them():
+    from agents.classical import ClassicalController
+    from agents.features import observation_of
+
+    pool = Pool(5, n_envs=32, seed=5)
+    obs = pool.reset()
+    rng = np.random.default_rng(1)
+    for _ in range(40):
+        obs = pool.step(rng.integers(0, 15, (32, 5))).obs
+    back = observation_of(features(obs))
+    kept = np.abs(features(obs)[..., 3:5]) < 10  # distance errors inside the clip come back to float32 rounding
+    assert np.allclose(back[..., 3:5][kept], obs[..., 3:5][kept], atol=1e-4)
+    assert np.allclose(np.delete(back, [3, 4], axis=-1), np.delete(obs, [3, 4], axis=-1), atol=1e-4)
+    law = ClassicalController()
+    assert np.array_equal(law.act(back), law.act(obs))
+
+
+@pytest.mark.parametrize("name", ["c2vdn", "dqn"])
+def test_the_teacher_term_pulls_the_greedy_actions_toward_the_classical_controllers(name):
+    from agents.classical import ClassicalController
+    from agents.features import observation_of
+    from agents.learn.algorithms import algorithm_class
+    from agents.learn.common import Batch
+
+    pool = Pool(3, n_envs=256, seed=9)
+    feats = features(pool.reset())
+    taught = ClassicalController().act(observation_of(feats))
+    cls = algorithm_class(name)
+    agreement = {}
+    for weight in (0.0, 10.0):
+        algo = cls(3, N_FEATURES, cls.config_class(teacher_weight=weight), seed=0)
+        # Rewards 0 everywhere: the TD error alone has no reason to prefer any action.
+        batch = Batch(
+            *(
+                torch.from_numpy(a)
+                for a in (
+                    feats,
+                    np.random.default_rng(0).integers(0, 15, feats.shape[:2]),
+                    np.zeros(feats.shape[:2], np.float32),
+                    feats,
+                )
+            )
+        )
+        for _ in range(150):
+            losses = algo.update(batch)
+        assert ("teacher_loss" in losses) == (weight > 0)
+        agreement[weight] = float((algo.act(feats, epsilon=0.0) == taught).mean())
+    assert agreement[10.0] > 0.75 > agreement[0.0] + 0.5, agreement

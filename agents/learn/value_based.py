@@ -16,10 +16,15 @@ import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import nn
 
+from agents.classical import ClassicalController
+from agents.features import observation_of
 from agents.learn.common import Algorithm, BaseConfig, Batch, EnsembleMLP, soft_update
 from agents.policy_file import PolicyWeights
 from simhub.actions import N_ACTIONS
 from simhub.errors import ShoalError
+
+_TEACHER = ClassicalController()
+"""The demonstrator of `ValueConfig.teacher_weight` (R_E 40 cm, the task's default)."""
 
 
 @dataclass(frozen=True)
@@ -30,6 +35,12 @@ class ValueConfig(BaseConfig):
     """Choose the next action with the online network and value it with the target network."""
     huber_delta: float = 1.0
     """TD errors beyond this (in scaled reward units) are penalised linearly, not squared."""
+    teacher_weight: float = 0.0
+    """lambda of a large-margin term toward the classical controller's action on each replayed observation (as in
+    DQfD, with the hand-written law as the demonstrator): loss += lambda mean_i [max_a (Q_i(a) + m [a != a_T])
+    - Q_i(a_T)]. 0: off (the paper)."""
+    teacher_margin: float = 1.0
+    """m of that term, in scaled reward units (Q_i runs about -50 to -170 there; TD errors about 10)."""
 
 
 class ValueBased(Algorithm):
@@ -64,6 +75,7 @@ class ValueBased(Algorithm):
         else:
             q_all = self.q_values(self.online, batch.features)
         q = q_all.gather(-1, batch.actions[..., None]).squeeze(-1)
+        teacher = self._teacher_loss(q_all, batch) if cfg.teacher_weight > 0 else None
         with torch.no_grad():
             next_target = self.q_values(self.target, batch.next_features)
             if not cfg.double_q:
@@ -73,10 +85,21 @@ class ValueBased(Algorithm):
         if self.team_reward:
             q, next_q, reward = q.sum(-1), next_q.sum(-1), reward.sum(-1)
         td_target = reward + cfg.gamma**cfg.n_step * next_q
-        loss = F.huber_loss(q, td_target, delta=cfg.huber_delta)
+        td_loss = F.huber_loss(q, td_target, delta=cfg.huber_delta)
+        loss = td_loss if teacher is None else td_loss + cfg.teacher_weight * teacher
         self._step(self.optimiser, loss, self.online.parameters())
         soft_update(self.target, self.online, cfg.tau)
-        return {"td_loss": loss.item(), "q_mean": q.mean().item()}
+        losses = {"td_loss": td_loss.item(), "q_mean": q.mean().item()}
+        if teacher is not None:
+            losses["teacher_loss"] = teacher.item()
+        return losses
+
+    def _teacher_loss(self, q_all: torch.Tensor, batch: Batch) -> torch.Tensor:
+        """The large-margin term: how far the classical controller's action falls short of the best by margin."""
+        taught = torch.from_numpy(_TEACHER.act(observation_of(batch.features.numpy())))
+        margins = torch.full_like(q_all, self.config.teacher_margin)
+        margins.scatter_(-1, taught[..., None], 0.0)
+        return ((q_all + margins).amax(dim=-1) - q_all.gather(-1, taught[..., None]).squeeze(-1)).mean()
 
     def modules(self) -> dict:
         return {"online": self.online, "target": self.target, "optimiser": self.optimiser}
