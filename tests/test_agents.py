@@ -337,3 +337,20 @@ def test_the_teacher_term_pulls_the_greedy_actions_toward_the_classical_controll
         assert ("teacher_loss" in losses) == (weight > 0)
         agreement[weight] = float((algo.act(feats, epsilon=0.0) == taught).mean())
     assert agreement[10.0] > 0.75 > agreement[0.0] + 0.5, agreement
+
+
+def test_the_teacher_gate_leaves_agents_in_formation_to_the_td_error_alone():
+    from agents.learn.algorithms import algorithm_class
+    from agents.learn.common import Batch
+
+    feats = features(Pool(3, n_envs=64, seed=9).reset())
+    gap_error_cm = np.abs(feats[..., 3:5]).max(axis=-1) * 10.0
+    cls = algorithm_class("c2vdn")
+    actions = np.random.default_rng(0).integers(0, 15, feats.shape[:2])
+    batch = Batch(*(torch.from_numpy(a) for a in (feats, actions, np.zeros(feats.shape[:2], np.float32), feats)))
+    losses = {}
+    for gate in (0.0, float(np.median(gap_error_cm)), float(gap_error_cm.max()) + 1.0):
+        algo = cls(3, N_FEATURES, cls.config_class(teacher_weight=1.0, teacher_gate_cm=gate), seed=0)
+        losses[gate] = algo.update(batch)["teacher_loss"]
+    everyone, half, nobody = losses.values()
+    assert nobody == 0.0 and 0.0 < half < everyone, losses

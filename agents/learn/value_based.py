@@ -23,6 +23,8 @@ from agents.policy_file import PolicyWeights
 from simhub.actions import N_ACTIONS
 from simhub.errors import ShoalError
 
+GAP_FEATURE_CM = 10.0
+"""Features 3 and 4 are the gap errors in units of 10 cm (agents.features)."""
 _TEACHER = ClassicalController()
 """The demonstrator of `ValueConfig.teacher_weight` (R_E 40 cm, the task's default)."""
 
@@ -41,6 +43,9 @@ class ValueConfig(BaseConfig):
     - Q_i(a_T)]. 0: off (the paper)."""
     teacher_margin: float = 1.0
     """m of that term, in scaled reward units (Q_i runs about -50 to -170 there; TD errors about 10)."""
+    teacher_gate_cm: float = 0.0
+    """The term counts only for agents whose observed gap error |d_ij - d_hat_ij| or |d_ik - d_hat_ik| exceeds this
+    (cm): the learner alone in formation, taught out of it (swapped, crowded, spread). 0: every agent."""
 
 
 class ValueBased(Algorithm):
@@ -99,7 +104,11 @@ class ValueBased(Algorithm):
         taught = torch.from_numpy(_TEACHER.act(observation_of(batch.features.numpy())))
         margins = torch.full_like(q_all, self.config.teacher_margin)
         margins.scatter_(-1, taught[..., None], 0.0)
-        return ((q_all + margins).amax(dim=-1) - q_all.gather(-1, taught[..., None]).squeeze(-1)).mean()
+        shortfall = (q_all + margins).amax(dim=-1) - q_all.gather(-1, taught[..., None]).squeeze(-1)
+        if self.config.teacher_gate_cm <= 0:
+            return shortfall.mean()
+        gap_error_cm = batch.features[..., 3:5].abs().amax(dim=-1) * GAP_FEATURE_CM  # (B, N)
+        return (shortfall * (gap_error_cm > self.config.teacher_gate_cm)).sum() / shortfall.numel()
 
     def modules(self) -> dict:
         return {"online": self.online, "target": self.target, "optimiser": self.optimiser}
