@@ -136,7 +136,7 @@ class NumpyPolicy:
         self.meta = meta
         self.name = meta.get("name", meta.get("algorithm", "policy"))
         self._per_fish: dict[tuple[int, ...], list[tuple[np.ndarray, np.ndarray]]] = {}
-        smoothing = float(meta.get("obs_smoothing", 1.0))
+        smoothing = float(meta.get("obs_smoothing", META_DEFAULTS["obs_smoothing"]))
         self.obs_filter = ObservationFilter(smoothing) if smoothing < 1.0 else None
         """The on-board filter the policy was trained with; `act` runs it, `q_values` does not."""
         rule = meta.get("stream_rule", STREAM_RULES["mod"])
@@ -295,6 +295,8 @@ def save_policy(
 
 ENSEMBLE_SAME_META = ("algorithm", "head", "stream_rule", "obs_smoothing", "neighbours")
 """What every member of a merged policy file must share: how the merged file is run."""
+META_DEFAULTS = {"obs_smoothing": 1.0, "neighbours": "nearest"}
+"""What a policy file that predates a meta key ran with: no on-board filter, the paper's two nearest fish."""
 
 
 def save_ensemble(path: str | Path, members: Sequence[str | Path], extra: dict | None = None) -> Path:
@@ -305,9 +307,10 @@ def save_ensemble(path: str | Path, members: Sequence[str | Path], extra: dict |
     first = policies[0].meta if policies else {}
     for m, policy in zip(members, policies, strict=True):
         for key in ENSEMBLE_SAME_META:
-            if policy.meta.get(key) != first.get(key):
-                raise ShoalError(f"policy file {m} has {key} {policy.meta.get(key)!r}, the first member "
-                                 f"{members[0]} {first.get(key)!r}: ensemble members must share it")  # fmt: skip
+            was, this = (meta.get(key, META_DEFAULTS.get(key)) for meta in (first, policy.meta))
+            if this != was:
+                raise ShoalError(f"policy file {m} has {key} {this!r}, the first member "
+                                 f"{members[0]} {was!r}: ensemble members must share it")  # fmt: skip
         if policy.stream_rule != "mean":
             raise ShoalError(f"policy file {m} has stream rule {policy.stream_rule!r}: an ensemble averages streams "
                              f"('mean')")  # fmt: skip

@@ -113,3 +113,16 @@ def test_shoal_ensemble_merges_policy_files_and_refuses_ones_that_differ_in_one_
                          capture_output=True, text=True, timeout=60)  # fmt: skip
     assert bad.returncode != 0 and not (tmp_path / "x.npz").exists()
     assert bad.stderr.count("\n") == 1 and "stream_rule" in bad.stderr and "must share it" in bad.stderr
+
+
+def test_a_member_that_predates_a_meta_key_merges_with_one_that_names_its_default(tmp_path):
+    from agents.policy_file import save_ensemble, save_policy
+
+    default = load_policy("default")
+    assert "neighbours" not in default.meta  # shipped before the key
+    meta = {"neighbours": "nearest", "obs_smoothing": 1.0}
+    named = save_policy(tmp_path / "named.npz", default.weights, "c2vdn", meta, stream_rule="mean")
+    save_ensemble(tmp_path / "merged.npz", ["agents/policies/default.npz", named])
+    ring = save_policy(tmp_path / "ring.npz", default.weights, "c2vdn", {"neighbours": "ring"}, stream_rule="mean")
+    with pytest.raises(ShoalError, match="has neighbours 'ring', the first member .* 'nearest'"):
+        save_ensemble(tmp_path / "x.npz", ["agents/policies/default.npz", ring])
