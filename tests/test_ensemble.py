@@ -126,3 +126,25 @@ def test_a_member_that_predates_a_meta_key_merges_with_one_that_names_its_defaul
     ring = save_policy(tmp_path / "ring.npz", default.weights, "c2vdn", {"neighbours": "ring"}, stream_rule="mean")
     with pytest.raises(ShoalError, match="has neighbours 'ring', the first member .* 'nearest'"):
         save_ensemble(tmp_path / "x.npz", ["agents/policies/default.npz", ring])
+
+
+def test_ensemble_teachers_gives_each_member_its_own_teacher_weight_and_refuses_what_cannot_be():
+    from agents.learn.ensemble import member_overrides, member_settings
+    from agents.learn.settings import TrainSettings
+    from agents.learn.train import apply_overrides
+
+    settings, config = apply_overrides(TrainSettings(), {"ensemble": 2, "ensemble_teachers": [0, 1], "lr": 3e-4})
+    assert settings.ensemble_teachers == (0.0, 1.0) and member_settings(settings, 1).ensemble_teachers == ()
+    assert [member_overrides(settings, config, k) for k in (0, 1)] == [
+        {"lr": 3e-4, "teacher_weight": 0.0},
+        {"lr": 3e-4, "teacher_weight": 1.0},
+    ]
+    for overrides, message in (
+        ({"ensemble": 2, "ensemble_teachers": [1]}, "needs one teacher_weight per member (2), got [1.0]"),
+        ({"ensemble": 2, "ensemble_teachers": [0, -1]}, "ensemble_teachers must be a finite number >= 0"),
+        ({"ensemble": 2, "ensemble_teachers": [0, True]}, "takes a tuple"),
+    ):
+        with pytest.raises(ShoalError, match=message.replace("(", r"\(").replace(")", r"\)").replace("[", r"\[")):
+            apply_overrides(TrainSettings(), overrides)
+    with pytest.raises(ShoalError, match="ddpg has no teacher term"):
+        apply_overrides(TrainSettings(algo="ddpg", mixed_fish=0), {"ensemble": 2, "ensemble_teachers": [0, 1]})

@@ -32,7 +32,15 @@ MERGE_RESERVE = 0.05
 def member_settings(settings: TrainSettings, k: int) -> TrainSettings:
     """Member k's run: the same recipe, seed `seed * ensemble + k`, the budget less the merge's reserve."""
     budget = settings.time_budget_s * (1.0 - MERGE_RESERVE)
-    return replace(settings, ensemble=1, seed=settings.seed * settings.ensemble + k, time_budget_s=budget)
+    seed = settings.seed * settings.ensemble + k
+    return replace(settings, ensemble=1, ensemble_teachers=(), seed=seed, time_budget_s=budget)
+
+
+def member_overrides(settings: TrainSettings, config_overrides: dict | None, k: int) -> dict | None:
+    """Member k's hyperparameters: the run's, with its own teacher_weight when `ensemble_teachers` names one."""
+    if not settings.ensemble_teachers:
+        return config_overrides
+    return {**(config_overrides or {}), "teacher_weight": settings.ensemble_teachers[k]}
 
 
 def _train_member(settings: TrainSettings, out: Path, resume: bool, progress: bool, overrides: dict | None, k: int):
@@ -68,7 +76,15 @@ def train_ensemble(
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
         futures = [
-            pool.submit(_train_member, s, d, resume and (d / "checkpoint.pt").exists(), progress, config_overrides, k)
+            pool.submit(
+                _train_member,
+                s,
+                d,
+                resume and (d / "checkpoint.pt").exists(),
+                progress,
+                member_overrides(settings, config_overrides, k),
+                k,
+            )  # fmt: skip
             for k, (s, d) in enumerate(zip(members, dirs, strict=True))
         ]
         results = [f.result() for f in futures]

@@ -15,6 +15,8 @@ STREAM_RULE_NAMES = tuple(STREAM_RULES)
 MIXED_FISH = 5
 """The recipe's second pool size: 3- and 5-fish rounds in turn (docs/learning.md, "Mixed rounds")."""
 WHOLE_TEAM_ALGORITHMS = ("maddpg",)
+VALUE_BASED_ALGORITHMS = ("c2vdn", "vdn", "dqn")
+"""Algorithms with a Q network per agent (agents.learn.value_based): the teacher term is theirs."""
 """Algorithms with a network over all n_fish at once (MADDPG's centralised critic): no mixed rounds."""
 
 
@@ -101,6 +103,9 @@ class TrainSettings:
     ensemble: int = 1
     """Independently trained networks (seeds seed * ensemble + k) merged into one policy file whose fish average
     all of their streams (agents.learn.ensemble): trained side by side, one a core, within the time budget."""
+    ensemble_teachers: tuple[float, ...] = ()
+    """Member k's teacher_weight (the value-based hyperparameter; docs/learning.md, "A teacher"), one per member, so
+    that taught and untaught members can be merged; empty: every member takes the run's own."""
     init_from: str | None = None
     """Start from another run's checkpoint.pt (networks and optimisers) or a policy file, by path or shipped name
     (networks only; same algo and fish), e.g. to fine-tune a Table-I policy in a fitted F_s or the shipped default
@@ -140,6 +145,16 @@ class TrainSettings:
             raise ShoalError(
                 f"episode_steps ({self.episode_steps}) must be a multiple of action_repeat ({self.action_repeat})"
             )
+        if isinstance(self.ensemble_teachers, list | tuple):
+            object.__setattr__(self, "ensemble_teachers", tuple(float(w) for w in self.ensemble_teachers))
+        if self.ensemble_teachers and len(self.ensemble_teachers) != self.ensemble:
+            raise ShoalError(f"ensemble_teachers needs one teacher_weight per member ({self.ensemble}), "
+                             f"got {list(self.ensemble_teachers)}")  # fmt: skip
+        if self.ensemble_teachers and self.algo not in VALUE_BASED_ALGORITHMS:
+            raise ShoalError(f"ensemble_teachers: {self.algo} has no teacher term (value-based algorithms only: "
+                             f"{', '.join(VALUE_BASED_ALGORITHMS)})")  # fmt: skip
+        for w in self.ensemble_teachers:
+            require_non_negative("ensemble_teachers", w)
         if self.ensemble > 1 and self.stream_rule != "mean":
             raise ShoalError(f"ensemble={self.ensemble} averages the members' streams: it needs stream_rule 'mean', "
                              f"got {self.stream_rule!r}")  # fmt: skip

@@ -140,6 +140,10 @@ def _typed(key: str, value, current, what: str):
     elif key == "mixed_fish" and isinstance(value, list):  # an int field that takes a list of counts too
         ok = all(isinstance(v, int) and not isinstance(v, bool) for v in value)
         value = tuple(value) if ok else value
+    elif key == "ensemble_teachers":  # one number per member, any count
+        numbers = isinstance(value, list | tuple) and all(isinstance(v, int | float) for v in value)
+        ok = numbers and not any(isinstance(v, bool) for v in value)
+        value = tuple(float(v) for v in value) if ok else value
     elif isinstance(current, tuple):
         ok = isinstance(value, list | tuple) and len(value) == len(current)
         value = tuple(value) if ok else value
