@@ -86,23 +86,24 @@ def test_a_run_can_start_from_another_runs_checkpoint_in_another_model(tmp_path)
 def test_a_run_can_start_from_a_shipped_policy_file_and_refuses_what_it_cannot_fine_tune(tmp_path):
     import numpy as np
 
-    from agents.registry import DEFAULT_POLICY
+    from agents.registry import DEFAULT_POLICY, MIXED_POLICY
 
-    # No learning step: the networks exported are the shipped default's, bit for bit (value network included).
+    # No learning step: the networks exported are the shipped policy's, bit for bit (value network included).
     done = shoal("train", "--algo", "c2vdn", "--episodes", "16", "--set", "warmup=1000000", "--set", "select_every=0",
-                 "--set", "mixed_fish=0", "--init", "default", "--out", str(tmp_path / "a"))  # fmt: skip
+                 "--set", "mixed_fish=0", "--init", "mixed", "--out", str(tmp_path / "a"))  # fmt: skip
     assert done.returncode == 0, done.stderr
-    with np.load(DEFAULT_POLICY) as a, np.load(tmp_path / "a" / "policy.npz") as b:
+    with np.load(MIXED_POLICY) as a, np.load(tmp_path / "a" / "policy.npz") as b:
         weights = [k for k in a.files if k != "meta"]
         assert any(k.startswith("value/") for k in weights)
         assert all(np.array_equal(a[k], b[k]) for k in weights)
     for algo, message in (("vdn", "a c2vdn policy, not vdn"), ("ddpg", "a c2vdn policy, not ddpg")):
-        refused = shoal("train", "--algo", algo, "--episodes", "16", "--init", str(DEFAULT_POLICY),
+        refused = shoal("train", "--algo", algo, "--episodes", "16", "--init", str(MIXED_POLICY),
                         "--out", str(tmp_path / algo))  # fmt: skip
         assert refused.returncode == 2 and message in refused.stderr, refused.stderr
-    merged = tmp_path / "merged.npz"
-    assert shoal("ensemble", "-o", str(merged), str(DEFAULT_POLICY), str(DEFAULT_POLICY)).returncode == 0
-    refused = shoal("train", "--algo", "c2vdn", "--episodes", "16", "--init", str(merged), "--out", str(tmp_path / "m"))
+    # The shipped default is itself an ensemble of two runs (6 streams).
+    refused = shoal(
+        "train", "--algo", "c2vdn", "--episodes", "16", "--init", str(DEFAULT_POLICY), "--out", str(tmp_path / "m")
+    )
     assert refused.returncode == 2 and "has 6 streams, this run trains 3 agents" in refused.stderr, refused.stderr
 
 

@@ -10,6 +10,9 @@ from agents import load_policy
 from agents.policy_file import NumpyPolicy, PolicyWeights, ensemble_weights, load_policy_file
 from simhub import Pool, ShoalError
 
+OLD_DEFAULT = "docs/runtime/default-mixed-2026-12-15.npz"
+"""A single run's policy file (3 streams): the default until 2026-12-22, now one member of the shipped ensemble."""
+
 
 def _obs(n_fish: int, seed: int) -> np.ndarray:
     pool = Pool(n_fish, n_envs=4, seed=seed)
@@ -22,7 +25,7 @@ def _obs(n_fish: int, seed: int) -> np.ndarray:
 
 @pytest.mark.parametrize("n_fish", [3, 10])
 def test_a_merged_policy_gives_the_mean_of_its_members_q_values_and_their_argmax(n_fish):
-    members = [load_policy("default"), load_policy("mixed")]
+    members = [load_policy(OLD_DEFAULT), load_policy("mixed")]
     merged = NumpyPolicy(ensemble_weights([m.weights for m in members]), dict(members[0].meta))
     assert merged.weights.n_streams == 6
     obs = _obs(n_fish, seed=11)
@@ -36,7 +39,7 @@ def test_a_merged_policy_gives_the_mean_of_its_members_q_values_and_their_argmax
 
 
 def test_members_of_another_shape_or_head_are_refused():
-    default = load_policy("default").weights
+    default = load_policy(OLD_DEFAULT).weights
     narrower = PolicyWeights(default.head, [(w[:, :, :32], b[:, :32]) for w, b in default.streams[:1]]
                              + default.streams[1:], default.value)  # fmt: skip
     with pytest.raises(ShoalError, match="share head and layer shapes"):
@@ -101,15 +104,15 @@ def test_shoal_ensemble_merges_policy_files_and_refuses_ones_that_differ_in_one_
 
     shoal = [shutil.which("shoal")] if shutil.which("shoal") else [sys.executable, "-m", "shoal.cli"]
     out = tmp_path / "merged.npz"
-    done = subprocess.run([*shoal, "ensemble", "-o", str(out), "agents/policies/default.npz",
+    done = subprocess.run([*shoal, "ensemble", "-o", str(out), OLD_DEFAULT,
                            "agents/policies/mixed.npz"], capture_output=True, text=True, timeout=60)  # fmt: skip
     assert done.returncode == 0, done.stderr
-    merged, members = load_policy(out), [load_policy("default"), load_policy("mixed")]
-    assert [m["path"] for m in merged.meta["members"]] == ["agents/policies/default.npz", "agents/policies/mixed.npz"]
+    merged, members = load_policy(out), [load_policy(OLD_DEFAULT), load_policy("mixed")]
+    assert [m["path"] for m in merged.meta["members"]] == [OLD_DEFAULT, "agents/policies/mixed.npz"]
     obs = _obs(4, seed=9)
     np.testing.assert_allclose(merged.q_values(obs), np.mean([m.q_values(obs) for m in members], axis=0), atol=1e-9)
     mod_rule = "docs/runtime/default-8000ep-2026-12-13.npz"  # fish i uses stream i mod 3
-    bad = subprocess.run([*shoal, "ensemble", "-o", str(tmp_path / "x.npz"), "agents/policies/default.npz", mod_rule],
+    bad = subprocess.run([*shoal, "ensemble", "-o", str(tmp_path / "x.npz"), OLD_DEFAULT, mod_rule],
                          capture_output=True, text=True, timeout=60)  # fmt: skip
     assert bad.returncode != 0 and not (tmp_path / "x.npz").exists()
     assert bad.stderr.count("\n") == 1 and "stream_rule" in bad.stderr and "must share it" in bad.stderr
@@ -118,14 +121,14 @@ def test_shoal_ensemble_merges_policy_files_and_refuses_ones_that_differ_in_one_
 def test_a_member_that_predates_a_meta_key_merges_with_one_that_names_its_default(tmp_path):
     from agents.policy_file import save_ensemble, save_policy
 
-    default = load_policy("default")
+    default = load_policy(OLD_DEFAULT)
     assert "neighbours" not in default.meta  # shipped before the key
     meta = {"neighbours": "nearest", "obs_smoothing": 1.0}
     named = save_policy(tmp_path / "named.npz", default.weights, "c2vdn", meta, stream_rule="mean")
-    save_ensemble(tmp_path / "merged.npz", ["agents/policies/default.npz", named])
+    save_ensemble(tmp_path / "merged.npz", [OLD_DEFAULT, named])
     ring = save_policy(tmp_path / "ring.npz", default.weights, "c2vdn", {"neighbours": "ring"}, stream_rule="mean")
     with pytest.raises(ShoalError, match="has neighbours 'ring', the first member .* 'nearest'"):
-        save_ensemble(tmp_path / "x.npz", ["agents/policies/default.npz", ring])
+        save_ensemble(tmp_path / "x.npz", [OLD_DEFAULT, ring])
 
 
 def test_ensemble_teachers_gives_each_member_its_own_teacher_weight_and_refuses_what_cannot_be():

@@ -9,6 +9,8 @@ from simhub import run_episode
 
 OLD_DEFAULT = Path(__file__).resolve().parents[1] / "docs/runtime/default-8000ep-2026-12-13.npz"
 THREE_FISH_RECIPE = Path(__file__).resolve().parents[1] / "docs/runtime/default-3fish-2026-12-15.npz"
+MIXED_DEFAULT = Path(__file__).resolve().parents[1] / "docs/runtime/default-mixed-2026-12-15.npz"
+"""The default from 2026-12-15 to 2026-12-22: mixed rounds, no teacher (now the untaught member of the default)."""
 """The default from 2026-12-14 to 2026-12-15: the recipe on 3-fish rounds only."""
 CASES = [(10002, 4, 80.0), (7017, 4, 80.0)]
 """(seed, fish, R_C): a parallel orbit against the wall, all four fish lost (docs/learning.md's figure), and the
@@ -52,3 +54,14 @@ def test_thirty_fish_out_of_order_stay_so_with_three_fish_training_and_recover_w
     assert 2 * steady["default"]["err_f"] < min(steady["classical"]["err_f"], steady["three_fish"]["err_f"])
     assert steady["default"]["collisions"] < steady["classical"]["collisions"] < steady["three_fish"]["collisions"]
     assert runs["default"].lost_fish() == 0
+
+
+@pytest.mark.parametrize("seed", [21057, 21112])
+def test_a_swapped_four_fish_group_that_rode_out_of_the_circle_stays_on_it_with_the_taught_member(seed):
+    """Selection seeds 21057 and 21112 (docs/learning.md, "A teacher"): two fish swap places in the start; the
+    2026-12-15 default's group then rides 4-5 cm outside and loses a fish. The shipped default (that policy merged
+    with a member taught by the classical controller) keeps every fish, though the pair stays swapped."""
+    old = run_episode(load_policy(MIXED_DEFAULT), 4, 1500, seed=seed, radius_cm=80.0)
+    new = run_episode(load_policy("default"), 4, 1500, seed=seed, radius_cm=80.0)
+    assert old.lost_fish() >= 1 and new.lost_fish() == 0
+    assert new.rows()[1]["err_t"] < 0.75 * old.rows()[1]["err_t"]
