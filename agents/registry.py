@@ -17,7 +17,9 @@ DEFAULT_POLICY = POLICY_DIR / "default.npz"
 """The shipped C2VDN policy (how it was made: agents/policies/README.md)."""
 MIXED_POLICY = POLICY_DIR / "mixed.npz"
 """The first C2VDN run on 3- and 5-fish rounds, its checkpoint chosen without near-collisions (policies/README.md)."""
-POLICY_NAMES = ("classical", "default", "mixed", "explore")
+SHIPPED_POLICY_FILES = {"default": DEFAULT_POLICY, "mixed": MIXED_POLICY}
+"""The shipped policy files by name."""
+POLICY_NAMES = ("classical", *SHIPPED_POLICY_FILES, "explore")
 """Names `load_policy` resolves; anything else is read as a path to a policy file."""
 
 
@@ -30,10 +32,8 @@ def load_policy(
         return ClassicalController(perceptual_radius_cm=perceptual_radius_cm)
     if name_or_path == "explore":
         return ExploringController(classical=ClassicalController(perceptual_radius_cm=perceptual_radius_cm))
-    if name_or_path == "default":
-        return load_policy_file(DEFAULT_POLICY)
-    if name_or_path == "mixed":
-        return load_policy_file(MIXED_POLICY)
+    if name_or_path in SHIPPED_POLICY_FILES:
+        return load_policy_file(SHIPPED_POLICY_FILES[name_or_path])
     path = Path(name_or_path)
     if not path.exists():
         raise ShoalError(f"policy must be one of {', '.join(POLICY_NAMES)} or a policy file, got {str(name_or_path)!r}")

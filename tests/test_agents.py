@@ -354,3 +354,10 @@ def test_the_teacher_gate_leaves_agents_in_formation_to_the_td_error_alone():
         losses[gate] = algo.update(batch)["teacher_loss"]
     everyone, half, nobody = losses.values()
     assert nobody == 0.0 and 0.0 < half < everyone, losses
+
+
+def test_the_torch_free_list_of_value_based_algorithms_is_the_registrys():
+    from agents.learn.settings import VALUE_BASED_ALGORITHMS
+    from agents.learn.value_based import ValueBased
+
+    assert sorted(VALUE_BASED_ALGORITHMS) == sorted(n for n, c in ALGORITHMS.items() if issubclass(c, ValueBased))

@@ -15,9 +15,9 @@ STREAM_RULE_NAMES = tuple(STREAM_RULES)
 MIXED_FISH = 5
 """The recipe's second pool size: 3- and 5-fish rounds in turn (docs/learning.md, "Mixed rounds")."""
 WHOLE_TEAM_ALGORITHMS = ("maddpg",)
+"""Algorithms with a network over all n_fish at once (MADDPG's centralised critic): no mixed rounds."""
 VALUE_BASED_ALGORITHMS = ("c2vdn", "vdn", "dqn")
 """Algorithms with a Q network per agent (agents.learn.value_based): the teacher term is theirs."""
-"""Algorithms with a network over all n_fish at once (MADDPG's centralised critic): no mixed rounds."""
 
 
 @dataclass(frozen=True)

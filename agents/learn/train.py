@@ -35,12 +35,10 @@ from agents.learn.plots import plot_training
 from agents.learn.settings import TrainSettings
 from agents.obs_filter import ObservationFilter
 from agents.policy_file import PolicyWeights, save_policy
-from agents.registry import load_policy
+from agents.registry import SHIPPED_POLICY_FILES, load_policy
 from simhub.core import Pool
 from simhub.errors import ShoalError
 
-POLICY_FILE_NAMES = ("default", "mixed")
-"""Shipped policy files `--init` takes by name."""
 CHECKPOINT_FORMAT = "shoal-checkpoint"
 CHECKPOINT_VERSION = 1
 
@@ -256,7 +254,7 @@ class Trainer:
     def _start_from(self, init_from: str) -> None:
         """Another run's networks to start from (the same algorithm and number of agents, any model): a checkpoint.pt
         (networks and optimiser) or a policy file, by path or shipped name (networks; a fresh optimiser)."""
-        if not init_from.endswith(".npz") and init_from not in POLICY_FILE_NAMES:
+        if not init_from.endswith(".npz") and init_from not in SHIPPED_POLICY_FILES:
             initial = _load_checkpoint(
                 Path(init_from), self.settings, ("algo", "n_fish", "obs_smoothing"), "cannot start from --init"
             )
