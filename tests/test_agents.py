@@ -361,3 +361,30 @@ def test_the_torch_free_list_of_value_based_algorithms_is_the_registrys():
     from agents.learn.value_based import ValueBased
 
     assert sorted(VALUE_BASED_ALGORITHMS) == sorted(n for n, c in ALGORITHMS.items() if issubclass(c, ValueBased))
+
+
+@pytest.mark.parametrize("name", ["c2vdn", "ddpg"])
+def test_a_checkpoints_optimiser_moments_load_but_the_runs_own_learning_rates_stay(name):
+    from agents.learn.algorithms import algorithm_class
+    from agents.learn.common import Batch
+
+    cls = algorithm_class(name)
+    first = cls(3, N_FEATURES, cls.config_class(), seed=0)
+    if name == "c2vdn":  # one step, so that Adam holds moments to carry over
+        feats = features(Pool(3, n_envs=32, seed=9).reset())
+        actions = np.random.default_rng(0).integers(0, 15, feats.shape[:2])
+        first.update(Batch(*(torch.from_numpy(a) for a in (feats, actions, np.ones(feats.shape[:2], np.float32),
+                                                            feats))))  # fmt: skip
+    slow = cls.config_class(lr=first.config.lr / 4, **({"critic_lr": 1e-5} if name == "ddpg" else {}))
+    second = cls(3, N_FEATURES, slow, seed=1)
+    second.load_state_dict(first.state_dict())
+    optimisers = {k: m for k, m in second.modules().items() if isinstance(m, torch.optim.Optimizer)}
+    assert optimisers
+    for key, optimiser in optimisers.items():
+        expected = slow.critic_lr if "critic" in key else slow.lr
+        assert [g["lr"] for g in optimiser.param_groups] == [expected], key
+    for key, module in second.modules().items():
+        if key in optimisers and name == "c2vdn":
+            saved = first.modules()[key].state_dict()["state"]
+            assert saved and all(torch.equal(saved[i]["exp_avg"], s["exp_avg"])
+                                 for i, s in module.state_dict()["state"].items())  # fmt: skip

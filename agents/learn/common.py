@@ -267,9 +267,16 @@ class Algorithm(ABC):
         return {k: m.state_dict() for k, m in self.modules().items()}
 
     def load_state_dict(self, state: dict) -> None:
-        """Restore from `state_dict()`."""
+        """Restore from `state_dict()`: networks and optimiser moments; the learning rates stay this run's own
+        (torch's `Optimizer.load_state_dict` would put back the saved ones, and `--set lr=...` would do nothing)."""
         for k, m in self.modules().items():
+            if not isinstance(m, torch.optim.Optimizer):
+                m.load_state_dict(state[k])
+                continue
+            rates = [group["lr"] for group in m.param_groups]
             m.load_state_dict(state[k])
+            for group, lr in zip(m.param_groups, rates, strict=True):
+                group["lr"] = lr
 
     def _step(self, optimiser: torch.optim.Optimizer, loss: torch.Tensor, params) -> None:
         optimiser.zero_grad(set_to_none=True)

@@ -1,7 +1,8 @@
 """An ensemble training: `ensemble` members of one recipe trained side by side, merged into one policy file.
 
 Member k trains with seed `seed * ensemble + k` into OUT/member{k}/ (its own train.csv, curve.png,
-checkpoint.pt, evaluated/ and selected policy.npz, as a single run writes them) under its share of
+checkpoint.pt, evaluated/ and selected policy.npz, as a single run writes them, in two stages when
+`ensemble_teach_episodes` gives it a taught one: agents.learn.stages) under its share of
 the time budget, one member a core; OUT/policy.npz is the members' selected networks merged by
 `agents.policy_file.save_ensemble` (every fish averages all members' streams: the mean of their
 Q values), greedily evaluated on the selection seeds once more. OUT/train.csv holds every member's
@@ -30,10 +31,13 @@ MERGE_RESERVE = 0.05
 
 
 def member_settings(settings: TrainSettings, k: int) -> TrainSettings:
-    """Member k's run: the same recipe, seed `seed * ensemble + k`, the budget less the merge's reserve."""
+    """Member k's run: the same recipe, seed `seed * ensemble + k`, the budget less the merge's reserve, its own
+    taught stage when `ensemble_teach_episodes` names one."""
     budget = settings.time_budget_s * (1.0 - MERGE_RESERVE)
     seed = settings.seed * settings.ensemble + k
-    return replace(settings, ensemble=1, ensemble_teachers=(), seed=seed, time_budget_s=budget)
+    teach = settings.ensemble_teach_episodes[k] if settings.ensemble_teach_episodes else settings.teach_episodes
+    return replace(settings, ensemble=1, ensemble_teachers=(), ensemble_teach_episodes=(), teach_episodes=teach,
+                   seed=seed, time_budget_s=budget)  # fmt: skip
 
 
 def member_overrides(settings: TrainSettings, config_overrides: dict | None, k: int) -> dict | None:
@@ -44,9 +48,9 @@ def member_overrides(settings: TrainSettings, config_overrides: dict | None, k: 
 
 
 def _train_member(settings: TrainSettings, out: Path, resume: bool, progress: bool, overrides: dict | None, k: int):
-    from agents.learn.train import Trainer
+    from agents.learn.stages import train_run
 
-    return Trainer(settings, out, resume, progress, overrides, bar_position=k).run()
+    return train_run(settings, out, resume, progress, overrides, bar_position=k)
 
 
 def train_ensemble(
@@ -127,5 +131,7 @@ def _read_log(path: Path) -> list[dict]:
 
 
 def _best_row(log: list[dict]) -> dict | None:
-    evals = [row for row in log if "eval_score" in row]
+    """The member's exported evaluation: the best of its last stage's (a taught stage's policy is the member's)."""
+    last = max((row.get("stage", "1") for row in log), default="1")
+    evals = [row for row in log if "eval_score" in row and row.get("stage", "1") == last]
     return min(evals, key=lambda row: float(row["eval_score"])) if evals else None

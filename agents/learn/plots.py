@@ -21,11 +21,14 @@ def _smooth(values: np.ndarray, window: int) -> np.ndarray:
     return np.convolve(values, np.ones(window) / window, mode="valid")
 
 
-def plot_training(log: list[dict], path: Path, title: str, reference: dict | None = None) -> Path:
+def plot_training(
+    log: list[dict], path: Path, title: str, reference: dict | None = None, exported_episode: int | None = None
+) -> Path:
     """Episode reward, and the greedy evaluation's steady err_t and err_f, against wall time.
 
     `reference`: {"err_t", "err_f"} of the classical controller on the same evaluation seeds, drawn as lines,
-    so the figure says when the policy is good, not only that reward rose.
+    so the figure says when the policy is good, not only that reward rose. `exported_episode`: the evaluation
+    exported, when it is not the lowest score (a taught stage's policy is chosen among its own evaluations).
     """
     plt = _pyplot()
     fig, (ax_r, ax_e) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
@@ -34,6 +37,10 @@ def plot_training(log: list[dict], path: Path, title: str, reference: dict | Non
     ax_r.plot(wall, reward, color="C0", alpha=0.15, lw=0.6)
     smooth = _smooth(reward, 200)
     ax_r.plot(wall[len(wall) - len(smooth) :], smooth, color="C0", lw=2, label="episode reward (200-episode mean)")
+    taught = [row["wall_s"] for row in log if str(row.get("stage", 1)) == "2"]
+    if taught:  # a run in two stages (agents.learn.stages)
+        for ax in (ax_r, ax_e):
+            ax.axvline(taught[0] / 60.0, color="C4", ls="-.", lw=1, label="the taught stage starts")
     ax_r.set_ylabel("reward (cm, sum over the episode)")
     ax_r.legend(fontsize=8)
     ax_r.grid(alpha=0.3)
@@ -50,7 +57,11 @@ def plot_training(log: list[dict], path: Path, title: str, reference: dict | Non
             ax_e.plot([x for x, _ in lost], [min(row["eval_err_t"] for row in evals)] * len(lost), "x", color="C3",
                       label="an evaluation with a lost fish")  # fmt: skip
         best = min(evals, key=lambda row: row["eval_score"])
-        ax_e.axvline(best["wall_s"] / 60.0, color="0.5", ls=":", lw=1, label="exported (lowest score)")
+        label = "exported (lowest score)"
+        if exported_episode is not None:
+            best = next((row for row in evals if row["episode"] == exported_episode), best)
+            label = "exported (the taught stage's lowest score)"
+        ax_e.axvline(best["wall_s"] / 60.0, color="0.5", ls=":", lw=1, label=label)
         ax_e.set_yscale("log")
         ax_e.legend(fontsize=7, ncol=2)
     ax_e.set_ylabel("steady error (cm^2), selection seeds")

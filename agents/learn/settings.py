@@ -106,6 +106,21 @@ class TrainSettings:
     ensemble_teachers: tuple[float, ...] = ()
     """Member k's teacher_weight (the value-based hyperparameter; docs/learning.md, "A teacher"), one per member, so
     that taught and untaught members can be merged; empty: every member takes the run's own."""
+    teach_episodes: int = 0
+    """A taught second stage: after the first (its episodes or its share of the time budget) this many episodes
+    more, from the first stage's last networks and optimiser, with the classical controller as demonstrator
+    (teacher_weight = teach_weight, teacher_gate_cm = teach_gate_cm) and exploration restarting at teach_epsilon;
+    its own greedy evaluations choose the exported policy (agents.learn.stages; docs/learning.md, "A teacher").
+    The time budget is split between the stages in proportion to their episodes. 0: one stage."""
+    teach_weight: float = 1.0
+    """The second stage's teacher_weight (lambda of the large-margin term)."""
+    teach_gate_cm: float = 8.0
+    """The second stage's teacher_gate_cm: only agents whose observed gap error exceeds this are taught, cm."""
+    teach_epsilon: float = 0.1
+    """The second stage's epsilon_start (it decays to epsilon_end over a sixth of its episodes, as the first's)."""
+    ensemble_teach_episodes: tuple[int, ...] = ()
+    """Member k's teach_episodes, one per member (taught and untaught members merged into one file); empty: every
+    member takes the run's own."""
     init_from: str | None = None
     """Start from another run's checkpoint.pt (networks and optimisers) or a policy file, by path or shipped name
     (networks only; same algo and fish), e.g. to fine-tune a Table-I policy in a fitted F_s or the shipped default
@@ -155,6 +170,22 @@ class TrainSettings:
                              f"{', '.join(VALUE_BASED_ALGORITHMS)})")  # fmt: skip
         for w in self.ensemble_teachers:
             require_non_negative("ensemble_teachers", w)
+        if isinstance(self.ensemble_teach_episodes, list | tuple):
+            object.__setattr__(self, "ensemble_teach_episodes", tuple(self.ensemble_teach_episodes))
+        if self.ensemble_teach_episodes and len(self.ensemble_teach_episodes) != self.ensemble:
+            raise ShoalError(f"ensemble_teach_episodes needs one teach_episodes per member ({self.ensemble}), "
+                             f"got {list(self.ensemble_teach_episodes)}")  # fmt: skip
+        for name, value in (("teach_episodes", self.teach_episodes),
+                            *(("ensemble_teach_episodes", v) for v in self.ensemble_teach_episodes)):  # fmt: skip
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ShoalError(f"{name} must be an integer >= 0, got {value!r}")
+        if self.taught and self.algo not in VALUE_BASED_ALGORITHMS:
+            raise ShoalError(f"teach_episodes: {self.algo} has no teacher term (value-based algorithms only: "
+                             f"{', '.join(VALUE_BASED_ALGORITHMS)})")  # fmt: skip
+        require_non_negative("teach_weight", self.teach_weight)
+        require_non_negative("teach_gate_cm", self.teach_gate_cm)
+        if not 0.0 <= self.teach_epsilon <= 1.0:
+            raise ShoalError(f"teach_epsilon must be in [0, 1], got {self.teach_epsilon!r}")
         if self.ensemble > 1 and self.stream_rule != "mean":
             raise ShoalError(f"ensemble={self.ensemble} averages the members' streams: it needs stream_rule 'mean', "
                              f"got {self.stream_rule!r}")  # fmt: skip
@@ -168,6 +199,18 @@ class TrainSettings:
         self.task()
         ObservationFilter(self.obs_smoothing)
         self.model()
+
+    @property
+    def taught(self) -> bool:
+        """Whether the run (or any member of it) has a taught second stage."""
+        return bool(self.teach_episodes or any(self.ensemble_teach_episodes))
+
+    def stage_budgets_s(self) -> tuple[float, float]:
+        """The time budget of the first and the taught stage: split in proportion to their episodes (0: none)."""
+        if not self.time_budget_s or not self.teach_episodes:
+            return self.time_budget_s, self.time_budget_s
+        share = self.teach_episodes / (self.episodes + self.teach_episodes)
+        return self.time_budget_s * (1.0 - share), self.time_budget_s * share
 
     def model(self) -> ModelConfig:
         """The fish model these settings train in."""

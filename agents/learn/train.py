@@ -142,6 +142,9 @@ def _typed(key: str, value, current, what: str):
         numbers = isinstance(value, list | tuple) and all(isinstance(v, int | float) for v in value)
         ok = numbers and not any(isinstance(v, bool) for v in value)
         value = tuple(float(v) for v in value) if ok else value
+    elif key == "ensemble_teach_episodes":  # one count per member, any count
+        ok = isinstance(value, list | tuple) and all(isinstance(v, int) and not isinstance(v, bool) for v in value)
+        value = tuple(value) if ok else value
     elif isinstance(current, tuple):
         ok = isinstance(value, list | tuple) and len(value) == len(current)
         value = tuple(value) if ok else value
@@ -395,9 +398,12 @@ def train(
     config_overrides: dict | None = None,
 ) -> TrainResult:
     """Train `settings.algo` and write its files to `out_dir` (see the module docstring); an ensemble
-    (`settings.ensemble` > 1) trains its members side by side (agents.learn.ensemble)."""
+    (`settings.ensemble` > 1) trains its members side by side (agents.learn.ensemble), a run with
+    `teach_episodes` in two stages (agents.learn.stages)."""
     if settings.ensemble > 1:
         from agents.learn.ensemble import train_ensemble
 
         return train_ensemble(settings, out_dir, resume, progress, config_overrides)
-    return Trainer(settings, out_dir, resume, progress, config_overrides).run()
+    from agents.learn.stages import train_run
+
+    return train_run(settings, out_dir, resume, progress, config_overrides)

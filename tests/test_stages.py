@@ -1,0 +1,125 @@
+"""A run in two stages: the recipe, then its networks fine-tuned with the classical controller as teacher."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch", reason="the learning tests need torch (the dev extra installs it)")
+
+from agents.learn.ensemble import member_settings  # noqa: E402
+from agents.learn.settings import TrainSettings  # noqa: E402
+from agents.learn.stages import TEACH_SEED_OFFSET, teach_overrides, teach_settings  # noqa: E402
+from agents.learn.train import apply_overrides, train  # noqa: E402
+from simhub import ShoalError  # noqa: E402
+
+QUICK = {"warmup": 500, "buffer_size": 20_000, "batch_size": 128}
+SMALL = dict(algo="c2vdn", seed=3, n_envs=16, time_budget_s=0.0, select_every=1, select_episodes=1, select_steps=60)
+
+
+def _rows(path):
+    return list(csv.DictReader(open(path)))
+
+
+def test_a_taught_second_stage_starts_from_the_first_and_exports_its_own_best(tmp_path):
+    settings = TrainSettings(episodes=48, teach_episodes=32, **SMALL)
+    result = train(settings, tmp_path, progress=False, config_overrides=QUICK)
+    first, second = _rows(tmp_path / "train.csv"), _rows(tmp_path / "teach" / "train.csv")
+    assert result.episodes == 80 and len(second) == 32
+    # OUT/train.csv: both stages, the second's episodes and wall time after the first's
+    stages = [int(r["stage"]) for r in first]
+    assert stages == [1] * 48 + [2] * 32
+    assert [int(r["episode"]) for r in first] == list(range(1, 81))
+    walls = [float(r["wall_s"]) for r in first]
+    assert walls == sorted(walls)
+    # the second stage: the teacher on (its loss logged), exploration restarted at teach_epsilon
+    assert all(r["teacher_loss"] for r in second if r.get("td_loss")) and any(r.get("teacher_loss") for r in second)
+    assert not any(r.get("teacher_loss") for r in first if r["stage"] == "1")
+    assert max(float(r["epsilon"]) for r in second) <= 0.1
+    saved = json.loads((tmp_path / "teach" / "settings.json").read_text())
+    assert saved["config"]["teacher_weight"] == 1.0 and saved["config"]["teacher_gate_cm"] == 8.0
+    assert saved["config"]["epsilon_start"] == 0.1
+    assert saved["settings"]["seed"] == 3 + TEACH_SEED_OFFSET
+    assert saved["settings"]["init_from"] == str(tmp_path / "checkpoint.pt")
+    # the exported policy: the taught stage's best evaluation, copied to OUT/policy.npz; the first stage's kept
+    evaluated = [r for r in second if r.get("eval_score")]
+    best = min(evaluated, key=lambda r: float(r["eval_score"]))
+    assert result.exported_episodes == 48 + int(best["episode"])
+    with np.load(tmp_path / "policy.npz") as a, np.load(tmp_path / "teach" / "policy.npz") as b:
+        assert all(np.array_equal(a[k], b[k]) for k in a.files)
+    with np.load(tmp_path / "first_stage.npz") as a, np.load(tmp_path / "policy.npz") as b:
+        assert not all(np.array_equal(a[k], b[k]) for k in a.files if k != "meta")
+    assert (tmp_path / "curve.png").stat().st_size > 10_000
+
+
+def test_the_taught_stage_starts_from_the_first_stages_networks(tmp_path):
+    """With no learning step in the second stage (its warm-up never reached), it exports the first's last networks."""
+    settings = TrainSettings(episodes=32, teach_episodes=16, **{**SMALL, "select_every": 0})
+    train(settings, tmp_path, progress=False, config_overrides={**QUICK, "warmup": 5000})
+    state = torch.load(tmp_path / "checkpoint.pt", weights_only=True)["algo_state"]["online"]
+    with np.load(tmp_path / "policy.npz") as taught:
+        assert np.array_equal(taught["streams/0/W"], state["advantage.layers.0.weight"].numpy())
+    with np.load(tmp_path / "first_stage.npz") as a, np.load(tmp_path / "policy.npz") as b:
+        assert all(np.array_equal(a[k], b[k]) for k in a.files if k != "meta")
+
+
+def test_a_resumed_two_stage_run_continues_the_taught_stage(tmp_path):
+    settings = TrainSettings(episodes=32, teach_episodes=32, checkpoint_every=1, **{**SMALL, "select_every": 0})
+    train(settings, tmp_path, progress=False, config_overrides=QUICK)
+    again = train(settings, tmp_path, resume=True, progress=False, config_overrides=QUICK)
+    assert again.episodes == 64  # both stages were done: nothing more to train
+    assert len(_rows(tmp_path / "teach" / "train.csv")) == 32 and len(_rows(tmp_path / "train.csv")) == 64
+
+
+def test_the_time_budget_is_split_between_the_stages_by_their_episodes():
+    settings = TrainSettings(episodes=24_000, teach_episodes=6_000, time_budget_s=3000.0)
+    assert settings.stage_budgets_s() == pytest.approx((2400.0, 600.0))
+    assert TrainSettings(time_budget_s=900.0).stage_budgets_s() == (900.0, 900.0)
+    teach = teach_settings(settings, tmp := __import__("pathlib").Path("/x"))
+    assert (teach.episodes, teach.teach_episodes, teach.time_budget_s) == (6_000, 0, pytest.approx(600.0))
+    assert teach.init_from == str(tmp / "checkpoint.pt")
+    assert teach_overrides(settings, {"lr": 3e-4}) == {"lr": 3e-4, "teacher_weight": 1.0, "teacher_gate_cm": 8.0,
+                                                       "epsilon_start": 0.1}  # fmt: skip
+
+
+def test_ensemble_teach_episodes_gives_each_member_its_own_taught_stage():
+    settings, _ = apply_overrides(TrainSettings(), {"ensemble": 2, "ensemble_teach_episodes": [0, 6144]})
+    assert [member_settings(settings, k).teach_episodes for k in (0, 1)] == [0, 6144]
+    assert member_settings(settings, 1).ensemble_teach_episodes == ()
+
+
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        ({"teach_episodes": -1}, "teach_episodes must be an integer >= 0, got -1"),
+        ({"ensemble": 2, "ensemble_teach_episodes": [6144]}, "needs one teach_episodes per member (2), got [6144]"),
+        ({"teach_epsilon": 2.0}, "teach_epsilon must be in [0, 1], got 2.0"),
+        ({"teach_weight": -1.0}, "teach_weight must be a finite number >= 0"),
+    ],
+)
+def test_bad_taught_stage_settings_are_one_line(overrides, message):
+    with pytest.raises(ShoalError) as info:
+        apply_overrides(TrainSettings(), overrides)
+    assert message in str(info.value) and "\n" not in str(info.value)
+
+
+def test_a_taught_stage_needs_a_value_based_algorithm():
+    with pytest.raises(ShoalError, match="teach_episodes: ddpg has no teacher term"):
+        TrainSettings(algo="ddpg", teach_episodes=100)
+    with pytest.raises(ShoalError, match=r"--set ensemble_teach_episodes: setting ensemble_teach_episodes takes"):
+        apply_overrides(TrainSettings(), {"ensemble": 2, "ensemble_teach_episodes": [0, 1.5]})
+
+
+def test_an_ensemble_merges_its_taught_members_taught_stage(tmp_path):
+    from agents.policy_file import load_policy_file
+
+    settings = TrainSettings(episodes=32, ensemble=2, ensemble_teach_episodes=(0, 32), **SMALL)
+    result = train(settings, tmp_path, progress=False, config_overrides=QUICK)
+    assert not (tmp_path / "member0" / "teach").exists() and (tmp_path / "member1" / "teach" / "policy.npz").exists()
+    assert [m["trained_episodes"] for m in result.members] == [32, 64]
+    merged = load_policy_file(result.policy_path)
+    with np.load(tmp_path / "member1" / "teach" / "policy.npz") as taught:
+        assert np.array_equal(merged.weights.streams[0][0][3:], taught["streams/0/W"])  # streams 3-5: member 1's
+    summary = json.loads((tmp_path / "ensemble.json").read_text())
+    assert int(summary["member_evaluations"][1]["stage"]) == 2  # the taught member's exported evaluation
