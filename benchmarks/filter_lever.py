@@ -26,7 +26,7 @@ def run(algo: str, seed: int, smoothing: float, out: Path) -> dict:
     from agents.learn.train import train
 
     s = ReproduceSettings()
-    result = train(TrainSettings(algo=algo, seed=seed, obs_smoothing=smoothing), out / algo, progress=False)
+    result = train(TrainSettings(algo=algo, seed=seed, obs_smoothing=smoothing, ensemble=1), out / algo, progress=False)
     rows = evaluate(
         load_policy(result.policy_path), algo, [4, 10], s.radius_cm, s.eval_episodes, s.eval_seed, s.eval_steps
     )

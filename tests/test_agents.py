@@ -20,8 +20,9 @@ from agents.policy_file import load_policy_file, save_policy  # noqa: E402
 from simhub import Pool, ShoalError, run_episodes  # noqa: E402
 
 QUICK = {"warmup": 1000, "buffer_size": 20_000, "batch_size": 256}
-TINY = {"n_envs": 16, "time_budget_s": 0.0, "select_every": 0}
-"""Settings of a tiny run: 16 episodes a round, no time budget, no greedy evaluation."""
+TINY = {"n_envs": 16, "time_budget_s": 0.0, "select_every": 0, "ensemble": 1}
+"""Settings of a tiny run: 16 episodes a round, no time budget, no greedy evaluation, one network (not the recipe's
+ensemble)."""
 
 
 class RandomPolicy:
@@ -172,7 +173,7 @@ def test_the_mean_stream_rule_gives_every_fish_the_mean_of_the_streams(trained, 
 
 def test_a_run_with_evaluations_logs_them_and_exports_the_best(tmp_path):
     settings = TrainSettings(algo="c2vdn", episodes=64, seed=2, n_envs=16, time_budget_s=0.0, select_every=1,
-                             select_episodes=1, select_fish_episodes=6, select_steps=100)  # fmt: skip
+                             select_episodes=1, select_fish_episodes=6, select_steps=100, ensemble=1)  # fmt: skip
     result = train(settings, tmp_path, progress=False, config_overrides=QUICK)
     rows = [json.loads(json.dumps(r)) for r in csv.DictReader(open(tmp_path / "train.csv"))]
     evaluated = [r for r in rows if r.get("eval_score")]

@@ -67,7 +67,7 @@ def test_an_ensemble_run_trains_its_members_and_merges_their_selected_networks(t
 
     quick = {"warmup": 1000, "buffer_size": 20_000, "batch_size": 256}
     settings = TrainSettings(algo="c2vdn", episodes=48, seed=1, n_envs=16, time_budget_s=0.0, select_every=1,
-                             select_episodes=1, select_steps=100, ensemble=2)  # fmt: skip
+                             select_episodes=1, select_steps=100, ensemble=2, ensemble_teach_episodes=())  # fmt: skip
     result = train(settings, tmp_path, progress=False, config_overrides=quick)
     assert [m["seed"] for m in result.members] == [2, 3]  # seed * ensemble + k: ensembles of other seeds share none
     merged = load_policy_file(result.policy_path)
@@ -93,7 +93,7 @@ def test_an_ensemble_run_trains_its_members_and_merges_their_selected_networks(t
         train(settings, tmp_path, progress=False, config_overrides=quick)
     from dataclasses import replace
 
-    with pytest.raises(ShoalError, match="other ensemble, seed"):
+    with pytest.raises(ShoalError, match="other ensemble, ensemble_teach_episodes, seed"):
         train(replace(settings, ensemble=3, seed=0), tmp_path, resume=True, progress=False, config_overrides=quick)
 
 

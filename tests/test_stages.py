@@ -15,7 +15,9 @@ from agents.learn.train import apply_overrides, train  # noqa: E402
 from simhub import ShoalError  # noqa: E402
 
 QUICK = {"warmup": 500, "buffer_size": 20_000, "batch_size": 128}
-SMALL = dict(algo="c2vdn", seed=3, n_envs=16, time_budget_s=0.0, select_every=1, select_episodes=1, select_steps=60)
+SMALL = dict(
+    algo="c2vdn", seed=3, n_envs=16, time_budget_s=0.0, select_every=1, select_episodes=1, select_steps=60, ensemble=1
+)
 
 
 def _rows(path):
@@ -109,12 +111,33 @@ def test_a_taught_stage_needs_a_value_based_algorithm():
         TrainSettings(algo="ddpg", teach_episodes=100)
     with pytest.raises(ShoalError, match=r"--set ensemble_teach_episodes: setting ensemble_teach_episodes takes"):
         apply_overrides(TrainSettings(), {"ensemble": 2, "ensemble_teach_episodes": [0, 1.5]})
+    with pytest.raises(ShoalError, match=r"--set ensemble: setting ensemble takes a int like 1, got 'two'"):
+        apply_overrides(TrainSettings(), {"ensemble": "two"})
+
+
+def test_c2vdns_defaults_are_the_recipe_two_members_the_second_taught_after():
+    recipe = TrainSettings()
+    assert (recipe.members, recipe.teach_plan, recipe.time_budget_s) == (2, (0, 6144), 3150.0)
+    assert [member_settings(recipe, k).teach_episodes for k in (0, 1)] == [0, 6144]
+    member_budget = 3150.0 * 0.95  # the merge's reserve kept
+    assert member_settings(recipe, 1).stage_budgets_s() == pytest.approx(
+        (member_budget * 24 / 30.144, member_budget * 6.144 / 30.144)
+    )
+    three, _ = apply_overrides(recipe, {"ensemble": 3})
+    assert three.teach_plan == (0, 0, 6144)  # the recipe's None follows the ensemble it is given
+    shorter, _ = apply_overrides(recipe, {"episodes": 1000})
+    assert shorter.teach_plan == (0, 256)
+    assert apply_overrides(recipe, {"ensemble_teach_episodes": []})[0].teach_plan == (0, 0)
+    for one in (TrainSettings(algo="dqn"), TrainSettings(init_from="mixed"), TrainSettings(stream_rule="mod"),
+                TrainSettings(ensemble=1)):  # fmt: skip
+        assert (one.members, one.teach_plan, one.taught) == (1, (0,), False)
+    assert TrainSettings(ensemble=1, teach_episodes=100).teach_plan == (100,)
 
 
 def test_an_ensemble_merges_its_taught_members_taught_stage(tmp_path):
     from agents.policy_file import load_policy_file
 
-    settings = TrainSettings(episodes=32, ensemble=2, ensemble_teach_episodes=(0, 32), **SMALL)
+    settings = TrainSettings(episodes=32, **{**SMALL, "ensemble": 2}, ensemble_teach_episodes=(0, 32))
     result = train(settings, tmp_path, progress=False, config_overrides=QUICK)
     assert not (tmp_path / "member0" / "teach").exists() and (tmp_path / "member1" / "teach" / "policy.npz").exists()
     assert [m["trained_episodes"] for m in result.members] == [32, 64]

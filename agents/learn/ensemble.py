@@ -34,8 +34,8 @@ def member_settings(settings: TrainSettings, k: int) -> TrainSettings:
     """Member k's run: the same recipe, seed `seed * ensemble + k`, the budget less the merge's reserve, its own
     taught stage when `ensemble_teach_episodes` names one."""
     budget = settings.time_budget_s * (1.0 - MERGE_RESERVE)
-    seed = settings.seed * settings.ensemble + k
-    teach = settings.ensemble_teach_episodes[k] if settings.ensemble_teach_episodes else settings.teach_episodes
+    seed = settings.seed * settings.members + k
+    teach = settings.teach_plan[k]
     return replace(settings, ensemble=1, ensemble_teachers=(), ensemble_teach_episodes=(), teach_episodes=teach,
                    seed=seed, time_budget_s=budget)  # fmt: skip
 
@@ -61,22 +61,24 @@ def train_ensemble(
     from agents.learn.train import RESUME_KEYS, TrainResult, _write_csv
 
     out = Path(out_dir)
-    members = [member_settings(settings, k) for k in range(settings.ensemble)]
-    dirs = [out / f"member{k}" for k in range(settings.ensemble)]
+    members = [member_settings(settings, k) for k in range(settings.members)]
+    dirs = [out / f"member{k}" for k in range(settings.members)]
     started = [d for d in dirs if (d / "checkpoint.pt").exists()]
     if started and not resume:
         raise ShoalError(f"{out} already holds a training run; pass --resume or choose another --out")
     recorded = out / "ensemble_settings.json"
     if resume and recorded.exists():
         before = json.loads(recorded.read_text())
-        changed = [k for k in ("ensemble", *RESUME_KEYS) if k in before and before[k] != asdict(settings)[k]]
+        now = _recorded(settings)
+        keys = ("ensemble", "ensemble_teach_episodes", *RESUME_KEYS)
+        changed = [k for k in keys if k in before and before[k] != now[k]]
         if changed:
             raise ShoalError(f"cannot resume {out}: it was trained with other {', '.join(changed)} "
                              f"({', '.join(f'{k}={before[k]!r}' for k in changed)})")  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
-    recorded.write_text(json.dumps(asdict(settings), indent=2))
+    recorded.write_text(json.dumps(_recorded(settings), indent=2))
     start = time.perf_counter()
-    workers = max(1, min(settings.ensemble, os.cpu_count() or 1))
+    workers = max(1, min(settings.members, os.cpu_count() or 1))
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
         futures = [
@@ -97,7 +99,7 @@ def train_ensemble(
          "wall_s": round(r.wall_s, 1), "policy": str(r.policy_path.relative_to(out))}
         for k, (s, r) in enumerate(zip(members, results, strict=True))
     ]  # fmt: skip
-    extra = {"name": f"{settings.algo}-seed{settings.seed}-ensemble{settings.ensemble}", "training": asdict(settings),
+    extra = {"name": f"{settings.algo}-seed{settings.seed}-ensemble{settings.members}", "training": _recorded(settings),
              "members": member_info, "episodes": sum(r.exported_episodes for r in results),
              "trained_episodes": sum(r.episodes for r in results), **settings.runtime_meta()}  # fmt: skip
     policy_path = save_ensemble(out / "policy.npz", [r.policy_path for r in results], extra=extra)
@@ -112,7 +114,7 @@ def train_ensemble(
     from agents.learn.plots import plot_ensemble_training
 
     reference = json.loads((dirs[0] / "settings.json").read_text()).get("classical")
-    title = f"{settings.algo}, {settings.n_fish} fish, seed {settings.seed}, {settings.ensemble} members"
+    title = f"{settings.algo}, {settings.n_fish} fish, seed {settings.seed}, {settings.members} members"
     plot_ensemble_training(logs, out / "curve.png", title, reference, evaluation.row() if evaluation else None, wall)
     summary = {"members": member_info, "wall_s": round(wall, 1),
                "ensemble_evaluation": evaluation.row() if evaluation else None,
@@ -122,6 +124,11 @@ def train_ensemble(
     return TrainResult(out, policy_path, sum(r.episodes for r in results), wall, final_reward,
                        sum(r.exported_episodes for r in results), sum(r.evaluations for r in results),
                        member_info)  # fmt: skip
+
+
+def _recorded(settings: TrainSettings) -> dict:
+    """The settings as run: the recipe's defaults (None) resolved to the ensemble size and taught stages they gave."""
+    return {**asdict(settings), "ensemble": settings.members, "ensemble_teach_episodes": list(settings.teach_plan)}
 
 
 def _read_log(path: Path) -> list[dict]:

@@ -42,7 +42,7 @@ FISH_COUNTS = (4, 10)
 
 def train_settings(algo: str, seed: int, settings: ReproduceSettings) -> TrainSettings:
     """The training run of one (algorithm, seed): the recipe, at the paper's budget or its own."""
-    base = TrainSettings(algo=algo, seed=seed)
+    base = TrainSettings(algo=algo, seed=seed, ensemble=1, ensemble_teach_episodes=())  # one network each, as the paper
     if settings.episodes is not None:
         base = replace(base, episodes=settings.episodes, time_budget_s=0.0, select_every=0)
     elif settings.budget == "paper":

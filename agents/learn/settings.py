@@ -14,6 +14,11 @@ from simhub.formation import DEFAULT_RADIUS_CM, validate_n_fish
 STREAM_RULE_NAMES = tuple(STREAM_RULES)
 MIXED_FISH = 5
 """The recipe's second pool size: 3- and 5-fish rounds in turn (docs/learning.md, "Mixed rounds")."""
+RECIPE_ENSEMBLE = 2
+"""C2VDN's recipe trains this many members side by side, merged into one policy file (docs/learning.md, "One
+command": an untaught run and a run taught in a second stage, as the shipped default is made)."""
+TEACH_FRACTION = 0.256
+"""The recipe's taught member trains this fraction of `episodes` more in its taught stage (6,144 of 24,000)."""
 WHOLE_TEAM_ALGORITHMS = ("maddpg",)
 """Algorithms with a network over all n_fish at once (MADDPG's centralised critic): no mixed rounds."""
 VALUE_BASED_ALGORITHMS = ("c2vdn", "vdn", "dqn")
@@ -35,9 +40,11 @@ class TrainSettings:
     0 for maddpg (its critic sees exactly n_fish)."""
     episodes: int = 24_000
     """Training episodes of 300 steps, 64 at a time (the paper: 1500; exploration decays over the first sixth)."""
-    time_budget_s: float = 900.0
+    time_budget_s: float = 3150.0
     """A cap, checked after each round (so at least one runs): stop after this much wall time, evaluations included,
-    if the episodes are not done (0: none)."""
+    if the episodes are not done (0: none). C2VDN's recipe (two members side by side, one taught after) needs about
+    this on a 2-core host of 2026-12-22 (docs/learning.md, "One command"); a faster host finishes the episodes
+    first."""
     seed: int = 0
     """Seed of the pool, the networks and exploration."""
     n_envs: int = 64
@@ -100,9 +107,10 @@ class TrainSettings:
     """On-board filter (agents.obs_filter): 1.0 = raw observations; below 1, exponential smoothing."""
     checkpoint_every: int = 10
     """Rounds of n_envs episodes between checkpoints."""
-    ensemble: int = 1
+    ensemble: int | None = None
     """Independently trained networks (seeds seed * ensemble + k) merged into one policy file whose fish average
-    all of their streams (agents.learn.ensemble): trained side by side, one a core, within the time budget."""
+    all of their streams (agents.learn.ensemble): trained side by side, one a core, within the time budget.
+    None: the recipe's (`members`): RECIPE_ENSEMBLE for c2vdn under the 'mean' rule and without init_from, else 1."""
     ensemble_teachers: tuple[float, ...] = ()
     """Member k's teacher_weight (the value-based hyperparameter; docs/learning.md, "A teacher"), one per member, so
     that taught and untaught members can be merged; empty: every member takes the run's own."""
@@ -118,9 +126,10 @@ class TrainSettings:
     """The second stage's teacher_gate_cm: only agents whose observed gap error exceeds this are taught, cm."""
     teach_epsilon: float = 0.1
     """The second stage's epsilon_start (it decays to epsilon_end over a sixth of its episodes, as the first's)."""
-    ensemble_teach_episodes: tuple[int, ...] = ()
+    ensemble_teach_episodes: tuple[int, ...] | None = None
     """Member k's teach_episodes, one per member (taught and untaught members merged into one file); empty: every
-    member takes the run's own."""
+    member takes the run's own. None: the recipe's (`teach_plan`): c2vdn's last member taught for TEACH_FRACTION
+    of `episodes` and the others not, when it trains more than one; else as empty."""
     init_from: str | None = None
     """Start from another run's checkpoint.pt (networks and optimisers) or a policy file, by path or shipped name
     (networks only; same algo and fish), e.g. to fine-tune a Table-I policy in a fitted F_s or the shipped default
@@ -153,7 +162,7 @@ class TrainSettings:
                 raise ShoalError(f"mixed_fish: {e} (0: every episode has n_fish fish)") from None
         for name in ("episodes", "n_envs", "checkpoint_every", "action_repeat", "episode_steps", "select_episodes",
                      "select_steps", "ensemble"):  # fmt: skip
-            value = getattr(self, name)
+            value = self.members if name == "ensemble" else getattr(self, name)
             if isinstance(value, bool) or int(value) != value or value < 1:
                 raise ShoalError(f"{name} must be an integer >= 1, got {value!r}")
         if self.episode_steps % self.action_repeat:
@@ -162,8 +171,8 @@ class TrainSettings:
             )
         if isinstance(self.ensemble_teachers, list | tuple):
             object.__setattr__(self, "ensemble_teachers", tuple(float(w) for w in self.ensemble_teachers))
-        if self.ensemble_teachers and len(self.ensemble_teachers) != self.ensemble:
-            raise ShoalError(f"ensemble_teachers needs one teacher_weight per member ({self.ensemble}), "
+        if self.ensemble_teachers and len(self.ensemble_teachers) != self.members:
+            raise ShoalError(f"ensemble_teachers needs one teacher_weight per member ({self.members}), "
                              f"got {list(self.ensemble_teachers)}")  # fmt: skip
         if self.ensemble_teachers and self.algo not in VALUE_BASED_ALGORITHMS:
             raise ShoalError(f"ensemble_teachers: {self.algo} has no teacher term (value-based algorithms only: "
@@ -172,11 +181,11 @@ class TrainSettings:
             require_non_negative("ensemble_teachers", w)
         if isinstance(self.ensemble_teach_episodes, list | tuple):
             object.__setattr__(self, "ensemble_teach_episodes", tuple(self.ensemble_teach_episodes))
-        if self.ensemble_teach_episodes and len(self.ensemble_teach_episodes) != self.ensemble:
-            raise ShoalError(f"ensemble_teach_episodes needs one teach_episodes per member ({self.ensemble}), "
+        if self.ensemble_teach_episodes and len(self.ensemble_teach_episodes) != self.members:
+            raise ShoalError(f"ensemble_teach_episodes needs one teach_episodes per member ({self.members}), "
                              f"got {list(self.ensemble_teach_episodes)}")  # fmt: skip
         for name, value in (("teach_episodes", self.teach_episodes),
-                            *(("ensemble_teach_episodes", v) for v in self.ensemble_teach_episodes)):  # fmt: skip
+                            *(("ensemble_teach_episodes", v) for v in self.ensemble_teach_episodes or ())):  # fmt: skip
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise ShoalError(f"{name} must be an integer >= 0, got {value!r}")
         if self.taught and self.algo not in VALUE_BASED_ALGORITHMS:
@@ -186,8 +195,8 @@ class TrainSettings:
         require_non_negative("teach_gate_cm", self.teach_gate_cm)
         if not 0.0 <= self.teach_epsilon <= 1.0:
             raise ShoalError(f"teach_epsilon must be in [0, 1], got {self.teach_epsilon!r}")
-        if self.ensemble > 1 and self.stream_rule != "mean":
-            raise ShoalError(f"ensemble={self.ensemble} averages the members' streams: it needs stream_rule 'mean', "
+        if self.members > 1 and self.stream_rule != "mean":
+            raise ShoalError(f"ensemble={self.members} averages the members' streams: it needs stream_rule 'mean', "
                              f"got {self.stream_rule!r}")  # fmt: skip
         for name in ("select_every", "select_seed", "select_fish_episodes"):
             value = getattr(self, name)
@@ -201,9 +210,26 @@ class TrainSettings:
         self.model()
 
     @property
+    def members(self) -> int:
+        """The ensemble's members (1: a single run), `ensemble` or the recipe's when it is None."""
+        if self.ensemble is not None:
+            return self.ensemble
+        recipe = self.algo == "c2vdn" and self.stream_rule == "mean" and self.init_from is None
+        return RECIPE_ENSEMBLE if recipe else 1
+
+    @property
+    def teach_plan(self) -> tuple[int, ...]:
+        """Each member's teach_episodes (a single run: its own): `ensemble_teach_episodes` or the recipe's."""
+        if self.ensemble_teach_episodes:
+            return self.ensemble_teach_episodes
+        if self.ensemble_teach_episodes is None and self.algo == "c2vdn" and self.members > 1:
+            return (0,) * (self.members - 1) + (max(1, round(self.episodes * TEACH_FRACTION)),)
+        return (self.teach_episodes,) * self.members
+
+    @property
     def taught(self) -> bool:
         """Whether the run (or any member of it) has a taught second stage."""
-        return bool(self.teach_episodes or any(self.ensemble_teach_episodes))
+        return any(self.teach_plan)
 
     def stage_budgets_s(self) -> tuple[float, float]:
         """The time budget of the first and the taught stage: split in proportion to their episodes (0: none)."""

@@ -125,8 +125,14 @@ def _write_csv(path: Path, log: list[dict]) -> None:
         writer.writerows(log)
 
 
+RECIPE_NONE = {"ensemble": 1, "ensemble_teach_episodes": ()}
+"""Settings whose default None stands for the recipe's value, with the type a value given for them must have."""
+
+
 def _typed(key: str, value, current, what: str):
     """`value` if it has the type of the field's current value (an int may stand for a float), else ShoalError."""
+    if current is None and key in RECIPE_NONE:  # None there means the recipe's value: a value has its type
+        current = RECIPE_NONE[key]
     expected = type(current)
     if current is None:
         return value
@@ -398,9 +404,9 @@ def train(
     config_overrides: dict | None = None,
 ) -> TrainResult:
     """Train `settings.algo` and write its files to `out_dir` (see the module docstring); an ensemble
-    (`settings.ensemble` > 1) trains its members side by side (agents.learn.ensemble), a run with
+    (`settings.members` > 1) trains its members side by side (agents.learn.ensemble), a run with
     `teach_episodes` in two stages (agents.learn.stages)."""
-    if settings.ensemble > 1:
+    if settings.members > 1:
         from agents.learn.ensemble import train_ensemble
 
         return train_ensemble(settings, out_dir, resume, progress, config_overrides)
