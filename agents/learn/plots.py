@@ -109,6 +109,10 @@ def plot_ensemble_training(
         t = [float(row["wall_s"]) / 60.0 for row in evals]
         ax_e.plot(t, [float(row["eval_err_t"]) for row in evals], "o-", color=f"C{k}", ms=3, label=f"member {k} err_t")
         ax_e.plot(t, [float(row["eval_err_f"]) for row in evals], "s--", color=f"C{k}", ms=3, label=f"member {k} err_f")
+        taught = [float(row["wall_s"]) / 60.0 for row in log if str(row.get("stage", 1)) == "2"]
+        if taught:  # a member in two stages (agents.learn.stages)
+            for ax in (ax_r, ax_e):
+                ax.axvline(taught[0], color=f"C{k}", ls="-.", lw=1, label=f"member {k}: the taught stage starts")
     if reference:
         for key, ls in (("err_t", "-"), ("err_f", "--")):
             ax_e.axhline(reference[key], color="0.4", ls=ls, lw=1, label=f"classical {key}, same seeds")

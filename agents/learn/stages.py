@@ -50,7 +50,8 @@ def train_run(settings, out_dir, resume: bool = False, progress: bool = True, co
         first_result = first.run()
         shutil.copyfile(first_result.policy_path, out / "first_stage.npz")
     second = Trainer(teach_settings(settings, out), teach_dir, in_second, progress,
-                     teach_overrides(settings, config_overrides), bar_position)  # fmt: skip
+                     teach_overrides(settings, config_overrides), bar_position,
+                     label=f"teach {settings.algo} seed {settings.seed}")  # fmt: skip
     result = second.run()
     shutil.copyfile(result.policy_path, out / "policy.npz")
     log = [{"stage": 1, **row} for row in first.log]

@@ -203,10 +203,13 @@ class Trainer:
         progress: bool = True,
         config_overrides: dict | None = None,
         bar_position: int | None = None,
+        label: str | None = None,
     ) -> None:
         self.settings, self.out, self.progress = settings, Path(out_dir), progress
         self.bar_position = bar_position
         """The tqdm bar's line (an ensemble's member k: line k), None: the next free one."""
+        self.label = label
+        """The tqdm bar's words (None: 'train ALGO', with the seed in an ensemble)."""
         self.checkpoint = self.out / "checkpoint.pt"
         cls = algorithm_class(settings.algo)
         config = cls.config_class()
@@ -296,7 +299,7 @@ class Trainer:
         s = self.settings
         start = time.perf_counter() - (self.log[-1]["wall_s"] if self.log else 0.0)
         budget = s.time_budget_s
-        desc = f"train {s.algo}" + ("" if self.bar_position is None else f" seed {s.seed}")
+        desc = self.label or f"train {s.algo}" + ("" if self.bar_position is None else f" seed {s.seed}")
         bar = tqdm(total=s.episodes, initial=self.episodes_done, desc=desc, unit="ep", disable=not self.progress,
                    position=self.bar_position)  # fmt: skip
         while self.episodes_done < s.episodes and not (budget and self.log and time.perf_counter() - start > budget):

@@ -40,7 +40,7 @@ def add_parsers(sub) -> None:
                        help=f"stop after this many seconds, 0: none (default {t.time_budget_s:g})")  # fmt: skip
     train.add_argument("--seed", type=int, default=t.seed, help=f"seed (default {t.seed})")
     train.add_argument("--out", required=True, help="output folder")
-    train.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
+    train.add_argument("--resume", action="store_true", help="continue the run in OUT from its checkpoints")
     train.add_argument("--envs", type=int, default=t.n_envs, help=f"episodes rolled out at once (default {t.n_envs})")
     train.add_argument("--formations", choices=SLOT_SAMPLING, default=t.slot_sampling,
                        help=f"slot arcs per episode (default {t.slot_sampling})")  # fmt: skip
