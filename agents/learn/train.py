@@ -125,6 +125,8 @@ def _write_csv(path: Path, log: list[dict]) -> None:
         writer.writerows(log)
 
 
+PER_MEMBER = {"ensemble_teachers": float, "ensemble_teach_episodes": int}
+"""Settings of one value per ensemble member, any count: the type of each value (an int may stand for a float)."""
 RECIPE_NONE = {"ensemble": 1, "ensemble_teach_episodes": ()}
 """Settings whose default None stands for the recipe's value, with the type a value given for them must have."""
 
@@ -144,13 +146,11 @@ def _typed(key: str, value, current, what: str):
     elif key == "mixed_fish" and isinstance(value, list):  # an int field that takes a list of counts too
         ok = all(isinstance(v, int) and not isinstance(v, bool) for v in value)
         value = tuple(value) if ok else value
-    elif key == "ensemble_teachers":  # one number per member, any count
-        numbers = isinstance(value, list | tuple) and all(isinstance(v, int | float) for v in value)
-        ok = numbers and not any(isinstance(v, bool) for v in value)
-        value = tuple(float(v) for v in value) if ok else value
-    elif key == "ensemble_teach_episodes":  # one count per member, any count
-        ok = isinstance(value, list | tuple) and all(isinstance(v, int) and not isinstance(v, bool) for v in value)
-        value = tuple(value) if ok else value
+    elif key in PER_MEMBER:  # one value per member, any count
+        kind = PER_MEMBER[key]
+        allowed = int | float if kind is float else int
+        ok = isinstance(value, list | tuple) and all(isinstance(v, allowed) and not isinstance(v, bool) for v in value)
+        value = tuple(kind(v) for v in value) if ok else value
     elif isinstance(current, tuple):
         ok = isinstance(value, list | tuple) and len(value) == len(current)
         value = tuple(value) if ok else value
