@@ -115,19 +115,20 @@ def test_a_taught_stage_needs_a_value_based_algorithm():
         apply_overrides(TrainSettings(), {"ensemble": "two"})
 
 
-def test_c2vdns_defaults_are_the_recipe_two_members_the_second_taught_after():
+def test_c2vdns_defaults_are_the_recipe_two_members_each_taught_after():
     recipe = TrainSettings()
-    assert (recipe.members, recipe.teach_plan, recipe.time_budget_s) == (2, (0, 6144), 3150.0)
-    assert [member_settings(recipe, k).teach_episodes for k in (0, 1)] == [0, 6144]
+    assert (recipe.members, recipe.teach_plan, recipe.time_budget_s) == (2, (6144, 6144), 3150.0)
+    assert [member_settings(recipe, k).teach_episodes for k in (0, 1)] == [6144, 6144]
     member_budget = 3150.0 * 0.95  # the merge's reserve kept
     assert member_settings(recipe, 1).stage_budgets_s() == pytest.approx(
         (member_budget * 24 / 30.144, member_budget * 6.144 / 30.144)
     )
     three, _ = apply_overrides(recipe, {"ensemble": 3})
-    assert three.teach_plan == (0, 0, 6144)  # the recipe's None follows the ensemble it is given
+    assert three.teach_plan == (6144, 6144, 6144)  # the recipe's None follows the ensemble it is given
     shorter, _ = apply_overrides(recipe, {"episodes": 1000})
-    assert shorter.teach_plan == (0, 256)
+    assert shorter.teach_plan == (256, 256)
     assert apply_overrides(recipe, {"ensemble_teach_episodes": []})[0].teach_plan == (0, 0)
+    assert apply_overrides(recipe, {"ensemble_teach_episodes": [0, 6144]})[0].teach_plan == (0, 6144)  # 2026-12-22's
     for one in (TrainSettings(algo="dqn"), TrainSettings(init_from="mixed"), TrainSettings(stream_rule="mod"),
                 TrainSettings(ensemble=1)):  # fmt: skip
         assert (one.members, one.teach_plan, one.taught) == (1, (0,), False)

@@ -18,7 +18,7 @@ RECIPE_ENSEMBLE = 2
 """C2VDN's recipe trains this many members side by side, merged into one policy file (docs/learning.md, "One
 command": an untaught run and a run taught in a second stage, as the shipped default is made)."""
 TEACH_FRACTION = 0.256
-"""The recipe's taught member trains this fraction of `episodes` more in its taught stage (6,144 of 24,000)."""
+"""Each member of the recipe's ensemble trains this fraction of `episodes` more in its taught stage (6,144 of 24,000)."""
 WHOLE_TEAM_ALGORITHMS = ("maddpg",)
 """Algorithms with a network over all n_fish at once (MADDPG's centralised critic): no mixed rounds."""
 VALUE_BASED_ALGORITHMS = ("c2vdn", "vdn", "dqn")
@@ -128,8 +128,8 @@ class TrainSettings:
     """The second stage's epsilon_start (it decays to epsilon_end over a sixth of its episodes, as the first's)."""
     ensemble_teach_episodes: tuple[int, ...] | None = None
     """Member k's teach_episodes, one per member (taught and untaught members merged into one file); empty: every
-    member takes the run's own. None: the recipe's (`teach_plan`): c2vdn's last member taught for TEACH_FRACTION
-    of `episodes` and the others not, when it trains more than one; else as empty."""
+    member takes the run's own. None: the recipe's (`teach_plan`): every member of c2vdn's ensemble taught for
+    TEACH_FRACTION of `episodes`, when it trains more than one; else as empty."""
     init_from: str | None = None
     """Start from another run's checkpoint.pt (networks and optimisers) or a policy file, by path or shipped name
     (networks only; same algo and fish), e.g. to fine-tune a Table-I policy in a fitted F_s or the shipped default
@@ -223,7 +223,7 @@ class TrainSettings:
         if self.ensemble_teach_episodes:
             return self.ensemble_teach_episodes
         if self.ensemble_teach_episodes is None and self.algo == "c2vdn" and self.members > 1:
-            return (0,) * (self.members - 1) + (max(1, round(self.episodes * TEACH_FRACTION)),)
+            return (max(1, round(self.episodes * TEACH_FRACTION)),) * self.members
         return (self.teach_episodes,) * self.members
 
     @property
