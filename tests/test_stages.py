@@ -8,7 +8,7 @@ import pytest
 
 torch = pytest.importorskip("torch", reason="the learning tests need torch (the dev extra installs it)")
 
-from agents.learn.ensemble import member_settings  # noqa: E402
+from agents.learn.ensemble import SCREEN_SEED_OFFSET, lost_screen, member_settings, screened_merge  # noqa: E402
 from agents.learn.settings import TrainSettings  # noqa: E402
 from agents.learn.stages import TEACH_SEED_OFFSET, teach_overrides, teach_settings  # noqa: E402
 from agents.learn.train import apply_overrides, train  # noqa: E402
@@ -138,7 +138,8 @@ def test_c2vdns_defaults_are_the_recipe_two_members_each_taught_after():
 def test_an_ensemble_merges_its_taught_members_taught_stage(tmp_path):
     from agents.policy_file import load_policy_file
 
-    settings = TrainSettings(episodes=32, **{**SMALL, "ensemble": 2}, ensemble_teach_episodes=(0, 32))
+    settings = TrainSettings(episodes=32, **{**SMALL, "ensemble": 2}, ensemble_teach_episodes=(0, 32),
+                             merge_first_stages=False)  # fmt: skip
     result = train(settings, tmp_path, progress=False, config_overrides=QUICK)
     assert not (tmp_path / "member0" / "teach").exists() and (tmp_path / "member1" / "teach" / "policy.npz").exists()
     assert [m["trained_episodes"] for m in result.members] == [32, 64]
@@ -147,3 +148,37 @@ def test_an_ensemble_merges_its_taught_members_taught_stage(tmp_path):
         assert np.array_equal(merged.weights.streams[0][0][3:], taught["streams/0/W"])  # streams 3-5: member 1's
     summary = json.loads((tmp_path / "ensemble.json").read_text())
     assert int(summary["member_evaluations"][1]["stage"]) == 2  # the taught member's exported evaluation
+
+
+def test_the_screened_merge_keeps_the_candidates_without_a_lost_fish_or_else_the_taught():
+    taught, firsts = ["t0", "t1"], ["f0", "f1"]
+    assert screened_merge(taught, firsts, {"t0": 0, "t1": 0, "f0": 0, "f1": 2}) == ["t0", "t1", "f0"]
+    assert screened_merge(taught, firsts, {"t0": 1, "t1": 0, "f0": 0, "f1": 0}) == ["t1", "f0", "f1"]
+    assert screened_merge(taught, firsts, {"t0": 1, "t1": 3, "f0": 5, "f1": 2}) == taught
+
+
+def test_the_lost_fish_screen_counts_the_episode_that_lost_a_fish():
+    from pathlib import Path
+
+    old = Path(__file__).resolve().parents[1] / "docs/runtime/default-8000ep-2026-12-13.npz"
+    at = TrainSettings(select_seed=10002 - SCREEN_SEED_OFFSET, screen_episodes=1)  # tests/test_lost_fish.py's case
+    assert lost_screen(old, at) == 1
+    assert lost_screen(Path(__file__).resolve().parents[1] / "agents/policies/default.npz", at) == 0
+
+
+def test_an_ensemble_merges_the_first_stages_its_screen_passes(tmp_path):
+    from agents.policy_file import load_policy_file
+
+    settings = TrainSettings(episodes=32, **{**SMALL, "ensemble": 2}, ensemble_teach_episodes=(32, 32),
+                             screen_episodes=2)  # fmt: skip
+    result = train(settings, tmp_path, progress=False, config_overrides=QUICK)
+    screen = json.loads((tmp_path / "ensemble.json").read_text())["screen"]
+    candidates = ["member0/policy.npz", "member1/policy.npz", "member0/first_stage.npz", "member1/first_stage.npz"]
+    assert sorted(screen["lost"]) == sorted(candidates) and screen["episodes"] == 2
+    assert screen["merged"] == screened_merge(candidates[:2], candidates[2:], screen["lost"])
+    merged = load_policy_file(result.policy_path)
+    assert merged.weights.n_streams == 3 * len(screen["merged"])
+    for k, name in enumerate(screen["merged"]):  # the merged streams are the screened policies', in order
+        with np.load(tmp_path / name) as member:
+            assert np.array_equal(merged.weights.streams[0][0][3 * k : 3 * k + 3], member["streams/0/W"])
+    assert load_policy_file(result.policy_path).meta["screen"] == screen

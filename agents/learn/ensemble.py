@@ -5,7 +5,9 @@ checkpoint.pt, evaluated/ and selected policy.npz, as a single run writes them, 
 `ensemble_teach_episodes` gives it a taught one: agents.learn.stages) under its share of
 the time budget, one member a core; OUT/policy.npz is the members' selected networks merged by
 `agents.policy_file.save_ensemble` (every fish averages all members' streams: the mean of their
-Q values), greedily evaluated on the selection seeds once more. OUT/train.csv holds every member's
+Q values), greedily evaluated on the selection seeds once more. With `merge_first_stages`, a taught
+member's first-stage policy (OUT/member{k}/first_stage.npz) joins the merge when the lost-fish screen
+finds no lost fish in its episodes (`screened_merge`). OUT/train.csv holds every member's
 rows with a `member` column, OUT/curve.png draws them against wall time, OUT/ensemble.json says
 which checkpoint of which member went in and what the merged policy scored.
 """
@@ -28,6 +30,28 @@ from simhub.errors import ShoalError
 
 MERGE_RESERVE = 0.05
 """The share of the time budget kept for merging and evaluating the ensemble: members train for the rest."""
+SCREEN_SEED_OFFSET = 1000
+"""The lost-fish screen's episodes start at select_seed + this (31000+ by default: apart from the evaluations')."""
+SCREEN_FISH, SCREEN_RADIUS_CM, SCREEN_STEPS = 4, 80.0, 1500
+"""The screen's case: the 4-fish pool on R_C = 80 of the evaluation protocol, where a swapped pair or a lost fish
+of a 3-fish-trained policy shows first (docs/learning.md), at the protocol's episode length."""
+
+
+def lost_screen(policy_path: Path, settings: TrainSettings) -> int:
+    """Episodes with a lost fish (simhub.metrics.LOST_CM2) of the policy in the screen's `screen_episodes`."""
+    from simhub.episode import run_episodes
+
+    results = run_episodes(load_policy_file(policy_path), SCREEN_FISH, SCREEN_STEPS, episodes=settings.screen_episodes,
+                           seed=settings.select_seed + SCREEN_SEED_OFFSET, radius_cm=SCREEN_RADIUS_CM,
+                           model=settings.model())  # fmt: skip
+    return sum(r.lost_fish() > 0 for r in results)
+
+
+def screened_merge(taught: list[Path], first_stages: list[Path], lost: dict[Path, int]) -> list[Path]:
+    """The policies to merge: every candidate (taught and first-stage) with no lost fish in the screen, in that
+    order; the taught ones alone when the screen passes none of them."""
+    passed = [p for p in [*taught, *first_stages] if lost[p] == 0]
+    return passed or list(taught)
 
 
 def member_settings(settings: TrainSettings, k: int) -> TrainSettings:
@@ -102,7 +126,9 @@ def train_ensemble(
     extra = {"name": f"{settings.algo}-seed{settings.seed}-ensemble{settings.members}", "training": _recorded(settings),
              "members": member_info, "episodes": sum(r.exported_episodes for r in results),
              "trained_episodes": sum(r.episodes for r in results), **settings.runtime_meta()}  # fmt: skip
-    policy_path = save_ensemble(out / "policy.npz", [r.policy_path for r in results], extra=extra)
+    merged, screen = _merge_candidates(settings, out, results)
+    extra["screen"] = screen
+    policy_path = save_ensemble(out / "policy.npz", merged, extra=extra)
     evaluation = None
     if settings.select_every:
         s = settings
@@ -116,7 +142,7 @@ def train_ensemble(
     reference = json.loads((dirs[0] / "settings.json").read_text()).get("classical")
     title = f"{settings.algo}, {settings.n_fish} fish, seed {settings.seed}, {settings.members} members"
     plot_ensemble_training(logs, out / "curve.png", title, reference, evaluation.row() if evaluation else None, wall)
-    summary = {"members": member_info, "wall_s": round(wall, 1),
+    summary = {"members": member_info, "wall_s": round(wall, 1), "screen": screen,
                "ensemble_evaluation": evaluation.row() if evaluation else None,
                "member_evaluations": [_best_row(log) for log in logs]}  # fmt: skip
     (out / "ensemble.json").write_text(json.dumps(summary, indent=1))
@@ -124,6 +150,22 @@ def train_ensemble(
     return TrainResult(out, policy_path, sum(r.episodes for r in results), wall, final_reward,
                        sum(r.exported_episodes for r in results), sum(r.evaluations for r in results),
                        member_info)  # fmt: skip
+
+
+def _merge_candidates(settings: TrainSettings, out: Path, results: list) -> tuple[list[Path], dict]:
+    """The members' policies to merge and what the lost-fish screen said of each candidate (relative paths)."""
+    taught = [r.policy_path for r in results]
+    firsts = [p for p in (r.policy_path.parent / "first_stage.npz" for r in results) if p.exists()]
+    if not (settings.merge_first_stages and firsts):
+        return taught, {}
+    candidates = [*taught, *firsts]
+    lost = {p: lost_screen(p, settings) for p in candidates}
+    merged = screened_merge(taught, firsts, lost)
+    screen = {"episodes": settings.screen_episodes, "seed": settings.select_seed + SCREEN_SEED_OFFSET,
+              "case": f"{SCREEN_FISH} fish, R_C {SCREEN_RADIUS_CM:g}, {SCREEN_STEPS} steps",
+              "lost": {str(p.relative_to(out)): n for p, n in lost.items()},
+              "merged": [str(p.relative_to(out)) for p in merged]}  # fmt: skip
+    return merged, screen
 
 
 def _recorded(settings: TrainSettings) -> dict:

@@ -16,9 +16,9 @@ MIXED_FISH = 5
 """The recipe's second pool size: 3- and 5-fish rounds in turn (docs/learning.md, "Mixed rounds")."""
 RECIPE_ENSEMBLE = 2
 """C2VDN's recipe trains this many members side by side, merged into one policy file (docs/learning.md, "One
-command": an untaught run and a run taught in a second stage, as the shipped default is made)."""
+command"; since 2026-12-24 each taught in a second stage, the merge screened for lost fish)."""
 TEACH_FRACTION = 0.256
-"""Each member of the recipe's ensemble trains this fraction of `episodes` more in its taught stage (6,144 of 24,000)."""
+"""Each member of the recipe's ensemble trains this fraction of `episodes` more in its taught stage (6,144)."""
 WHOLE_TEAM_ALGORITHMS = ("maddpg",)
 """Algorithms with a network over all n_fish at once (MADDPG's centralised critic): no mixed rounds."""
 VALUE_BASED_ALGORITHMS = ("c2vdn", "vdn", "dqn")
@@ -130,6 +130,14 @@ class TrainSettings:
     """Member k's teach_episodes, one per member (taught and untaught members merged into one file); empty: every
     member takes the run's own. None: the recipe's (`teach_plan`): every member of c2vdn's ensemble taught for
     TEACH_FRACTION of `episodes`, when it trains more than one; else as empty."""
+    merge_first_stages: bool = True
+    """An ensemble's merge also takes each taught member's first-stage policy (more precise, sometimes with a
+    lost fish) when the lost-fish screen finds none: the merge is every candidate the screen passes
+    (agents.learn.ensemble.screened_merge; docs/learning.md, "Every member taught, and the screened merge").
+    False: the taught policies alone, unscreened."""
+    screen_episodes: int = 400
+    """The lost-fish screen: 4-fish, R_C = 80 episodes of SCREEN_STEPS from select_seed + SCREEN_SEED_OFFSET
+    (0: no screen, every candidate merged)."""
     init_from: str | None = None
     """Start from another run's checkpoint.pt (networks and optimisers) or a policy file, by path or shipped name
     (networks only; same algo and fish), e.g. to fine-tune a Table-I policy in a fitted F_s or the shipped default
@@ -198,7 +206,7 @@ class TrainSettings:
         if self.members > 1 and self.stream_rule != "mean":
             raise ShoalError(f"ensemble={self.members} averages the members' streams: it needs stream_rule 'mean', "
                              f"got {self.stream_rule!r}")  # fmt: skip
-        for name in ("select_every", "select_seed", "select_fish_episodes"):
+        for name in ("select_every", "select_seed", "select_fish_episodes", "screen_episodes"):
             value = getattr(self, name)
             if isinstance(value, bool) or int(value) != value or value < 0:
                 raise ShoalError(f"{name} must be an integer >= 0, got {value!r}")

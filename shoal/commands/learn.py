@@ -140,6 +140,12 @@ def cmd_train(args: argparse.Namespace) -> int:
         f"last-10% mean episode reward {result.final_reward:.1f}\n"
         f"policy {result.policy_path}; log {result.out_dir / 'train.csv'}; curve {result.out_dir / 'curve.png'}"
     )
+    summary = result.out_dir / "ensemble.json"
+    screen = json.loads(summary.read_text()).get("screen") if result.members and summary.exists() else None
+    if screen:
+        lost = ", ".join(f"{name} {n}" for name, n in screen["lost"].items())
+        print(f"lost-fish screen ({screen['episodes']} episodes, {screen['case']}, from seed {screen['seed']}): "
+              f"{lost}; merged {', '.join(screen['merged'])}")  # fmt: skip
     reached = [m["trained_episodes"] for m in result.members] if result.members else [result.episodes]
     if min(reached) < settings.episodes:
         print(
