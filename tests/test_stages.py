@@ -164,6 +164,7 @@ def test_the_lost_fish_screen_counts_the_episode_that_lost_a_fish():
     at = TrainSettings(select_seed=10002 - SCREEN_SEED_OFFSET, screen_episodes=1)  # tests/test_lost_fish.py's case
     assert lost_screen(old, at) == 1
     assert lost_screen(Path(__file__).resolve().parents[1] / "agents/policies/default.npz", at) == 0
+    assert lost_screen(old, TrainSettings(screen_episodes=0)) == 0  # no screen: nothing run, every candidate passes
 
 
 def test_an_ensemble_merges_the_first_stages_its_screen_passes(tmp_path):

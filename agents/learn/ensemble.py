@@ -23,6 +23,7 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, replace
 from pathlib import Path
 
+from agents.evaluate import PROTOCOL_CASES
 from agents.learn.greedy_eval import evaluate_policy
 from agents.learn.settings import TrainSettings
 from agents.policy_file import load_policy_file, save_ensemble
@@ -32,14 +33,19 @@ MERGE_RESERVE = 0.05
 """The share of the time budget kept for merging and evaluating the ensemble: members train for the rest."""
 SCREEN_SEED_OFFSET = 1000
 """The lost-fish screen's episodes start at select_seed + this (31000+ by default: apart from the evaluations')."""
-SCREEN_FISH, SCREEN_RADIUS_CM, SCREEN_STEPS = 4, 80.0, 1500
-"""The screen's case: the 4-fish pool on R_C = 80 of the evaluation protocol, where a swapped pair or a lost fish
-of a 3-fish-trained policy shows first (docs/learning.md), at the protocol's episode length."""
+_, SCREEN_FISH, SCREEN_RADIUS_CM, _ = PROTOCOL_CASES[0]
+"""The screen's case: the evaluation protocol's first, 4 fish on R_C = 80, where a swapped pair or a lost fish of a
+3-fish-trained policy shows first (docs/learning.md)."""
+SCREEN_STEPS = 1500
+"""The screen's episode length: the protocol's (agents.evaluate.evaluate_protocol)."""
 
 
 def lost_screen(policy_path: Path, settings: TrainSettings) -> int:
-    """Episodes with a lost fish (simhub.metrics.LOST_CM2) of the policy in the screen's `screen_episodes`."""
+    """Episodes with a lost fish (simhub.metrics.LOST_CM2) of the policy in the screen's `screen_episodes` (none: 0)."""
     from simhub.episode import run_episodes
+
+    if not settings.screen_episodes:
+        return 0
 
     results = run_episodes(load_policy_file(policy_path), SCREEN_FISH, SCREEN_STEPS, episodes=settings.screen_episodes,
                            seed=settings.select_seed + SCREEN_SEED_OFFSET, radius_cm=SCREEN_RADIUS_CM,
