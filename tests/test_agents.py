@@ -357,6 +357,25 @@ def test_the_teacher_gate_leaves_agents_in_formation_to_the_td_error_alone():
     assert nobody == 0.0 and 0.0 < half < everyone, losses
 
 
+def test_the_teacher_teaches_a_crowded_agent_under_the_gate_when_told_to():
+    from agents.learn.algorithms import algorithm_class
+    from agents.learn.common import Batch
+
+    feats = features(Pool(3, n_envs=64, seed=9).reset())
+    observed_cm = feats[..., 3:5] * 10.0 + feats[..., 11:13] * 100.0
+    nearest_cm = observed_cm.min(axis=-1)
+    cls = algorithm_class("c2vdn")
+    actions = np.random.default_rng(0).integers(0, 15, feats.shape[:2])
+    batch = Batch(*(torch.from_numpy(a) for a in (feats, actions, np.zeros(feats.shape[:2], np.float32), feats)))
+    gate = float((np.abs(feats[..., 3:5]).max(axis=-1) * 10.0).max()) + 1.0  # no agent taught by its gap error
+    losses = {}
+    for close in (0.0, float(np.median(nearest_cm)), float(nearest_cm.max()) + 1.0):
+        config = cls.config_class(teacher_weight=1.0, teacher_gate_cm=gate, teacher_close_cm=close)
+        losses[close] = cls(3, N_FEATURES, config, seed=0).update(batch)["teacher_loss"]
+    nobody, half, everyone = losses.values()
+    assert nobody == 0.0 and 0.0 < half < everyone, losses
+
+
 def test_the_torch_free_list_of_value_based_algorithms_is_the_registrys():
     from agents.learn.settings import VALUE_BASED_ALGORITHMS
     from agents.learn.value_based import ValueBased

@@ -2,13 +2,21 @@
 
 import csv
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 torch = pytest.importorskip("torch", reason="the learning tests need torch (the dev extra installs it)")
 
-from agents.learn.ensemble import SCREEN_SEED_OFFSET, lost_screen, member_settings, screened_merge  # noqa: E402
+from agents.learn.ensemble import (  # noqa: E402
+    CROWD_SCREEN_SEED_OFFSET,
+    SCREEN_SEED_OFFSET,
+    crowd_screen,
+    lost_screen,
+    member_settings,
+    screened_merge,
+)
 from agents.learn.settings import TrainSettings  # noqa: E402
 from agents.learn.stages import TEACH_SEED_OFFSET, teach_overrides, teach_settings  # noqa: E402
 from agents.learn.train import apply_overrides, train  # noqa: E402
@@ -82,6 +90,8 @@ def test_the_time_budget_is_split_between_the_stages_by_their_episodes():
     assert (teach.episodes, teach.teach_episodes, teach.time_budget_s) == (6_000, 0, pytest.approx(600.0))
     assert teach.init_from == str(tmp / "checkpoint.pt")
     assert teach_overrides(settings, {"lr": 3e-4}) == {"lr": 3e-4, "teacher_weight": 1.0, "teacher_gate_cm": 8.0,
+                                                       "teacher_close_cm": settings.teach_close_cm,
+                                                       "teacher_close_teaches": settings.teach_close_teaches,
                                                        "epsilon_start": 0.1}  # fmt: skip
 
 
@@ -155,11 +165,12 @@ def test_the_screened_merge_keeps_the_candidates_without_a_lost_fish_or_else_the
     assert screened_merge(taught, firsts, {"t0": 0, "t1": 0, "f0": 0, "f1": 2}) == ["t0", "t1", "f0"]
     assert screened_merge(taught, firsts, {"t0": 1, "t1": 0, "f0": 0, "f1": 0}) == ["t1", "f0", "f1"]
     assert screened_merge(taught, firsts, {"t0": 1, "t1": 3, "f0": 5, "f1": 2}) == taught
+    crowded = {"f0": 30, "f1": 9}  # a first stage joins with no more near-collisions than the classical's (10)
+    assert screened_merge(taught, firsts, {"t0": 0, "t1": 0, "f0": 0, "f1": 0}, crowded, 10) == ["t0", "t1", "f1"]
+    assert screened_merge(taught, firsts, {"t0": 0, "t1": 0, "f0": 0, "f1": 1}, crowded, 10) == taught
 
 
 def test_the_lost_fish_screen_counts_the_episode_that_lost_a_fish():
-    from pathlib import Path
-
     old = Path(__file__).resolve().parents[1] / "docs/runtime/default-8000ep-2026-12-13.npz"
     at = TrainSettings(select_seed=10002 - SCREEN_SEED_OFFSET, screen_episodes=1)  # tests/test_lost_fish.py's case
     assert lost_screen(old, at) == 1
@@ -167,16 +178,32 @@ def test_the_lost_fish_screen_counts_the_episode_that_lost_a_fish():
     assert lost_screen(old, TrainSettings(screen_episodes=0)) == 0  # no screen: nothing run, every candidate passes
 
 
+def test_the_near_collision_screen_counts_what_the_protocol_counts():
+    from agents import load_policy
+    from agents.evaluate import evaluate
+
+    at = TrainSettings(crowd_screen_episodes=2)
+    seed = at.select_seed + CROWD_SCREEN_SEED_OFFSET
+    first_stage = Path(__file__).resolve().parents[1] / "docs/runtime/default-mixed-2026-12-15.npz"
+    protocol = evaluate(load_policy(str(first_stage)), "", [30], 90.0, 2, seed, 1500)[1]["collisions"]
+    assert crowd_screen(first_stage, at) == protocol > 0
+    assert crowd_screen(first_stage, TrainSettings(crowd_screen_episodes=0)) == 0
+
+
 def test_an_ensemble_merges_the_first_stages_its_screen_passes(tmp_path):
     from agents.policy_file import load_policy_file
 
     settings = TrainSettings(episodes=32, **{**SMALL, "ensemble": 2}, ensemble_teach_episodes=(32, 32),
-                             screen_episodes=2)  # fmt: skip
+                             screen_episodes=2, crowd_screen_episodes=1)  # fmt: skip
     result = train(settings, tmp_path, progress=False, config_overrides=QUICK)
     screen = json.loads((tmp_path / "ensemble.json").read_text())["screen"]
     candidates = ["member0/policy.npz", "member1/policy.npz", "member0/first_stage.npz", "member1/first_stage.npz"]
     assert sorted(screen["lost"]) == sorted(candidates) and screen["episodes"] == 2
-    assert screen["merged"] == screened_merge(candidates[:2], candidates[2:], screen["lost"])
+    crowd = screen.get("crowd", {"near_collisions": {"classical": 0}})  # run on the first stages without a lost fish
+    near = {k: n for k, n in crowd["near_collisions"].items() if k != "classical"}
+    assert sorted(near) == [p for p in candidates[2:] if screen["lost"][p] == 0]
+    assert screen["merged"] == screened_merge(candidates[:2], candidates[2:], screen["lost"], near,
+                                              crowd["near_collisions"]["classical"])  # fmt: skip
     merged = load_policy_file(result.policy_path)
     assert merged.weights.n_streams == 3 * len(screen["merged"])
     for k, name in enumerate(screen["merged"]):  # the merged streams are the screened policies', in order

@@ -7,7 +7,8 @@ the time budget, one member a core; OUT/policy.npz is the members' selected netw
 `agents.policy_file.save_ensemble` (every fish averages all members' streams: the mean of their
 Q values), greedily evaluated on the selection seeds once more. With `merge_first_stages`, a taught
 member's first-stage policy (OUT/member{k}/first_stage.npz) joins the merge when the lost-fish screen
-finds no lost fish in its episodes (`screened_merge`). OUT/train.csv holds every member's
+finds no lost fish in its episodes and the near-collision screen no more near-collisions than the classical
+controller's (`screened_merge`). OUT/train.csv holds every member's
 rows with a `member` column, OUT/curve.png draws them against wall time, OUT/ensemble.json says
 which checkpoint of which member went in and what the merged policy scored.
 """
@@ -38,6 +39,10 @@ _, SCREEN_FISH, SCREEN_RADIUS_CM, _ = PROTOCOL_CASES[0]
 3-fish-trained policy shows first (docs/learning.md)."""
 SCREEN_STEPS = 1500
 """The screen's episode length: the protocol's (agents.evaluate.evaluate_protocol)."""
+CROWD_SCREEN_SEED_OFFSET = 2000
+"""The near-collision screen's episodes start at select_seed + this (32000+ by default)."""
+_, CROWD_FISH, CROWD_RADIUS_CM, _ = PROTOCOL_CASES[-1]
+"""The near-collision screen's case: the protocol's last, 30 fish on R_C = 90 (18.8 cm apart), a crowded ring."""
 
 
 def lost_screen(policy_path: Path, settings: TrainSettings) -> int:
@@ -53,10 +58,34 @@ def lost_screen(policy_path: Path, settings: TrainSettings) -> int:
     return sum(r.lost_fish() > 0 for r in results)
 
 
-def screened_merge(taught: list[Path], first_stages: list[Path], lost: dict[Path, int]) -> list[Path]:
+def crowd_screen(policy, settings: TrainSettings) -> int:
+    """Steady near-collision onsets of a policy (a file, or any Policy) in the near-collision screen's
+    `crowd_screen_episodes` (none: 0)."""
+    from simhub.episode import run_episodes
+
+    if not settings.crowd_screen_episodes:
+        return 0
+    policy = load_policy_file(policy) if isinstance(policy, str | Path) else policy
+    results = run_episodes(policy, CROWD_FISH, SCREEN_STEPS, episodes=settings.crowd_screen_episodes,
+                           seed=settings.select_seed + CROWD_SCREEN_SEED_OFFSET, radius_cm=CROWD_RADIUS_CM,
+                           model=settings.model())  # fmt: skip
+    return sum(int(row["collisions"]) for r in results for row in r.rows() if row["window"] == "steady")
+
+
+def screened_merge(
+    taught: list[Path],
+    first_stages: list[Path],
+    lost: dict[Path, int],
+    near_collisions: dict[Path, int] | None = None,
+    classical_near_collisions: int = 0,
+) -> list[Path]:
     """The policies to merge: every candidate (taught and first-stage) with no lost fish in the screen, in that
-    order; the taught ones alone when the screen passes none of them."""
-    passed = [p for p in [*taught, *first_stages] if lost[p] == 0]
+    order, a first stage only if it has no more near-collisions in the near-collision screen than the classical
+    controller (`near_collisions`: those screened; None: no such screen); the taught ones alone when the screens
+    pass none of them."""
+    crowded = near_collisions or {}
+    passed = [p for p in taught if lost[p] == 0]
+    passed += [p for p in first_stages if lost[p] == 0 and crowded.get(p, 0) <= classical_near_collisions]
     return passed or list(taught)
 
 
@@ -166,11 +195,23 @@ def _merge_candidates(settings: TrainSettings, out: Path, results: list) -> tupl
         return taught, {}
     candidates = [*taught, *firsts]
     lost = {p: lost_screen(p, settings) for p in candidates}
-    merged = screened_merge(taught, firsts, lost)
     screen = {"episodes": settings.screen_episodes, "seed": settings.select_seed + SCREEN_SEED_OFFSET,
               "case": f"{SCREEN_FISH} fish, R_C {SCREEN_RADIUS_CM:g}, {SCREEN_STEPS} steps",
-              "lost": {str(p.relative_to(out)): n for p, n in lost.items()},
-              "merged": [str(p.relative_to(out)) for p in merged]}  # fmt: skip
+              "lost": {str(p.relative_to(out)): n for p, n in lost.items()}}  # fmt: skip
+    near_collisions, classical = None, 0
+    crowd_candidates = [p for p in firsts if lost[p] == 0]
+    if settings.crowd_screen_episodes and crowd_candidates:
+        from agents.classical import ClassicalController
+
+        near_collisions = {p: crowd_screen(p, settings) for p in crowd_candidates}
+        classical = crowd_screen(ClassicalController(), settings)
+        counts = {"classical": classical, **{str(p.relative_to(out)): n for p, n in near_collisions.items()}}
+        screen["crowd"] = {"episodes": settings.crowd_screen_episodes,
+                           "seed": settings.select_seed + CROWD_SCREEN_SEED_OFFSET,
+                           "case": f"{CROWD_FISH} fish, R_C {CROWD_RADIUS_CM:g}, {SCREEN_STEPS} steps",
+                           "near_collisions": counts}  # fmt: skip
+    merged = screened_merge(taught, firsts, lost, near_collisions, classical)
+    screen["merged"] = [str(p.relative_to(out)) for p in merged]
     return merged, screen
 
 

@@ -12,6 +12,8 @@ from simhub.errors import ShoalError, require_choice, require_non_negative, requ
 from simhub.formation import DEFAULT_RADIUS_CM, validate_n_fish
 
 STREAM_RULE_NAMES = tuple(STREAM_RULES)
+TEACHER_CLOSE_TEACHES = ("action", "speed")
+"""What a crowded agent may be taught (agents.learn.value_based.ValueConfig.teacher_close_teaches)."""
 MIXED_FISH = 5
 """The recipe's second pool size: 3- and 5-fish rounds in turn (docs/learning.md, "Mixed rounds")."""
 RECIPE_ENSEMBLE = 2
@@ -124,6 +126,11 @@ class TrainSettings:
     """The second stage's teacher_weight (lambda of the large-margin term)."""
     teach_gate_cm: float = 8.0
     """The second stage's teacher_gate_cm: only agents whose observed gap error exceeds this are taught, cm."""
+    teach_close_cm: float = 18.0
+    """The second stage's teacher_close_cm: agents that observe a neighbour closer than this are taught too, cm
+    (since 2026-12-24, evening: docs/learning.md, "Near-collisions in a crowded ring"; 0: off, as before)."""
+    teach_close_teaches: str = "action"
+    """The second stage's teacher_close_teaches: what those crowded agents are taught, 'action' or 'speed'."""
     teach_epsilon: float = 0.1
     """The second stage's epsilon_start (it decays to epsilon_end over a sixth of its episodes, as the first's)."""
     ensemble_teach_episodes: tuple[int, ...] | None = None
@@ -138,6 +145,10 @@ class TrainSettings:
     screen_episodes: int = 400
     """The lost-fish screen: 4-fish, R_C = 80 episodes of SCREEN_STEPS from select_seed + SCREEN_SEED_OFFSET
     (0: no screen, every candidate merged)."""
+    crowd_screen_episodes: int = 30
+    """The near-collision screen: 30-fish, R_C = 90 episodes of SCREEN_STEPS from select_seed +
+    CROWD_SCREEN_SEED_OFFSET; a first-stage policy joins the merge only with no more steady near-collisions there
+    than the classical controller on the same episodes (0: no such screen)."""
     init_from: str | None = None
     """Start from another run's checkpoint.pt (networks and optimisers) or a policy file, by path or shipped name
     (networks only; same algo and fish), e.g. to fine-tune a Table-I policy in a fitted F_s or the shipped default
@@ -201,12 +212,14 @@ class TrainSettings:
                              f"{', '.join(VALUE_BASED_ALGORITHMS)})")  # fmt: skip
         require_non_negative("teach_weight", self.teach_weight)
         require_non_negative("teach_gate_cm", self.teach_gate_cm)
+        require_non_negative("teach_close_cm", self.teach_close_cm)
+        require_choice("teach_close_teaches", self.teach_close_teaches, TEACHER_CLOSE_TEACHES)
         if not 0.0 <= self.teach_epsilon <= 1.0:
             raise ShoalError(f"teach_epsilon must be in [0, 1], got {self.teach_epsilon!r}")
         if self.members > 1 and self.stream_rule != "mean":
             raise ShoalError(f"ensemble={self.members} averages the members' streams: it needs stream_rule 'mean', "
                              f"got {self.stream_rule!r}")  # fmt: skip
-        for name in ("select_every", "select_seed", "select_fish_episodes", "screen_episodes"):
+        for name in ("select_every", "select_seed", "select_fish_episodes", "screen_episodes", "crowd_screen_episodes"):
             value = getattr(self, name)
             if isinstance(value, bool) or int(value) != value or value < 0:
                 raise ShoalError(f"{name} must be an integer >= 0, got {value!r}")

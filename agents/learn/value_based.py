@@ -19,12 +19,15 @@ from torch import nn
 from agents.classical import ClassicalController
 from agents.features import observation_of
 from agents.learn.common import Algorithm, BaseConfig, Batch, EnsembleMLP, soft_update
+from agents.learn.settings import TEACHER_CLOSE_TEACHES
 from agents.policy_file import PolicyWeights
-from simhub.actions import N_ACTIONS
-from simhub.errors import ShoalError
+from simhub.actions import N_ACTIONS, TURNS
+from simhub.errors import ShoalError, require_choice
 
 GAP_FEATURE_CM = 10.0
 """Features 3 and 4 are the gap errors in units of 10 cm (agents.features)."""
+D_HAT_FEATURE_CM = 100.0
+"""Centimetres per unit of the expected-distance features d_hat_ij / 100 (agents.features)."""
 _TEACHER = ClassicalController()
 """The demonstrator of `ValueConfig.teacher_weight` (R_E 40 cm, the task's default)."""
 
@@ -46,6 +49,15 @@ class ValueConfig(BaseConfig):
     teacher_gate_cm: float = 0.0
     """The term counts only for agents whose observed gap error |d_ij - d_hat_ij| or |d_ik - d_hat_ik| exceeds this
     (cm): the learner alone in formation, taught out of it (swapped, crowded, spread). 0: every agent."""
+    teacher_close_cm: float = 0.0
+    """Under a gate, the term also counts for agents that observe a neighbour closer than this (cm): a crowded ring,
+    where near-collisions start, whatever the gap error (30 fish on R_C = 90 are 18.8 cm apart). 0: off."""
+    teacher_close_teaches: str = "action"
+    """What a crowded agent (taught by teacher_close_cm alone) is taught: the classical controller's 'action', or
+    its 'speed' only (a margin toward the best action at the law's speed level; the learner keeps its own turn)."""
+
+    def __post_init__(self) -> None:
+        require_choice("teacher_close_teaches", self.teacher_close_teaches, TEACHER_CLOSE_TEACHES)
 
 
 class ValueBased(Algorithm):
@@ -108,7 +120,24 @@ class ValueBased(Algorithm):
         if self.config.teacher_gate_cm <= 0:
             return shortfall.mean()
         gap_error_cm = batch.features[..., 3:5].abs().amax(dim=-1) * GAP_FEATURE_CM  # (B, N)
-        return (shortfall * (gap_error_cm > self.config.teacher_gate_cm)).sum() / shortfall.numel()
+        taught_here = gap_error_cm > self.config.teacher_gate_cm
+        if self.config.teacher_close_cm > 0:
+            observed_cm = batch.features[..., 3:5] * GAP_FEATURE_CM + batch.features[..., 11:13] * D_HAT_FEATURE_CM
+            crowded = observed_cm.amin(dim=-1) < self.config.teacher_close_cm
+            if self.config.teacher_close_teaches == "speed":
+                crowded_only = crowded & ~taught_here
+                speed_shortfall = self._speed_shortfall(q_all, taught)
+                return ((shortfall * taught_here).sum() + (speed_shortfall * crowded_only).sum()) / shortfall.numel()
+            taught_here |= crowded
+        return (shortfall * taught_here).sum() / shortfall.numel()
+
+    def _speed_shortfall(self, q_all: torch.Tensor, taught: torch.Tensor) -> torch.Tensor:
+        """How far the best action at the teacher's speed level falls short of the best at another level by margin."""
+        speed_of = torch.arange(q_all.shape[-1]) // len(TURNS)
+        same = speed_of == (taught // len(TURNS))[..., None]  # (B, N, 15)
+        best_same = q_all.masked_fill(~same, float("-inf")).amax(dim=-1)
+        best_other = q_all.masked_fill(same, float("-inf")).amax(dim=-1)
+        return torch.relu(best_other + self.config.teacher_margin - best_same)
 
     def modules(self) -> dict:
         return {"online": self.online, "target": self.target, "optimiser": self.optimiser}

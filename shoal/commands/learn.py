@@ -145,7 +145,13 @@ def cmd_train(args: argparse.Namespace) -> int:
     if screen:
         lost = ", ".join(f"{name} {n}" for name, n in screen["lost"].items())
         print(f"lost-fish screen ({screen['episodes']} episodes, {screen['case']}, from seed {screen['seed']}): "
-              f"{lost}; merged {', '.join(screen['merged'])}")  # fmt: skip
+              f"{lost}")  # fmt: skip
+        if "crowd" in screen:
+            crowd = screen["crowd"]
+            near = ", ".join(f"{name} {n}" for name, n in crowd["near_collisions"].items())
+            print(f"near-collision screen of the first stages ({crowd['episodes']} episodes, {crowd['case']}, from "
+                  f"seed {crowd['seed']}): {near}")  # fmt: skip
+        print(f"merged {', '.join(screen['merged'])}")
     reached = [m["trained_episodes"] for m in result.members] if result.members else [result.episodes]
     if min(reached) < settings.episodes:
         print(
