@@ -374,6 +374,10 @@ def test_the_teacher_teaches_a_crowded_agent_under_the_gate_when_told_to():
         losses[close] = cls(3, N_FEATURES, config, seed=0).update(batch)["teacher_loss"]
     nobody, half, everyone = losses.values()
     assert nobody == 0.0 and 0.0 < half < everyone, losses
+    config = cls.config_class(teacher_weight=1.0, teacher_gate_cm=gate, teacher_close_cm=float(nearest_cm.max()) + 1.0,
+                              teacher_close_teaches="speed")  # fmt: skip
+    speed_only = cls(3, N_FEATURES, config, seed=0).update(batch)["teacher_loss"]
+    assert 0.0 < speed_only < everyone  # the best action at the law's speed is never further off than the law's own
 
 
 def test_the_torch_free_list_of_value_based_algorithms_is_the_registrys():

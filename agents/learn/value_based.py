@@ -122,6 +122,7 @@ class ValueBased(Algorithm):
         gap_error_cm = batch.features[..., 3:5].abs().amax(dim=-1) * GAP_FEATURE_CM  # (B, N)
         taught_here = gap_error_cm > self.config.teacher_gate_cm
         if self.config.teacher_close_cm > 0:
+            # d_ij from its features: exact unless the gap error was clipped (beyond 100 cm), past any gate anyway
             observed_cm = batch.features[..., 3:5] * GAP_FEATURE_CM + batch.features[..., 11:13] * D_HAT_FEATURE_CM
             crowded = observed_cm.amin(dim=-1) < self.config.teacher_close_cm
             if self.config.teacher_close_teaches == "speed":
