@@ -126,9 +126,10 @@ class TrainSettings:
     """The second stage's teacher_weight (lambda of the large-margin term)."""
     teach_gate_cm: float = 8.0
     """The second stage's teacher_gate_cm: only agents whose observed gap error exceeds this are taught, cm."""
-    teach_close_cm: float = 18.0
+    teach_close_cm: float = 0.0
     """The second stage's teacher_close_cm: agents that observe a neighbour closer than this are taught too, cm
-    (since 2026-12-24, evening: docs/learning.md, "Near-collisions in a crowded ring"; 0: off, as before)."""
+    (0: off, the recipe's: 18 cm lowered 30-fish near-collisions on two bases of four and raised their err_t;
+    docs/learning.md, "Near-collisions in a crowded ring")."""
     teach_close_teaches: str = "action"
     """The second stage's teacher_close_teaches: what those crowded agents are taught, 'action' or 'speed'."""
     teach_epsilon: float = 0.1
