@@ -40,7 +40,7 @@ def count(policy: str, n_fish: int, radius_cm: float, episodes: int, seed: int, 
     rows = []
     for r in results:
         arcs = arcs_cm(r, radius_cm)[1:][steady]
-        rows.append((int(r.collision_onsets[1:][steady].sum()), arcs.max(axis=-1).mean(), arcs.min(axis=-1).mean()))
+        rows.append((r.collisions("steady"), arcs.max(axis=-1).mean(), arcs.min(axis=-1).mean()))
     collisions, largest, smallest = (np.array(c) for c in zip(*rows, strict=True))
     holed = largest > hole_factor * spacing_cm
     worst = int(np.argmax(collisions))

@@ -54,6 +54,10 @@ class EpisodeResult:
         s = window_slice("steady", len(self.actions))
         return int((self.tracking_sq_cm2[1:][s].mean(axis=0) > threshold_cm2).sum())
 
+    def collisions(self, window: str = "steady") -> int:
+        """Near-collision onsets (a pair of fish closer than a body width) in the window's steps 1..T."""
+        return int(self.collision_onsets[1:][window_slice(window, len(self.actions))].sum())
+
     def rows(self) -> list[dict]:
         """One error ROW per window ('full', 'steady') over steps 1..T, the states the actions led to."""
         n_steps = len(self.actions)
@@ -66,7 +70,7 @@ class EpisodeResult:
                     window,
                     self.tracking_sq_cm2[1:][s],
                     self.formation_sq_cm2[1:][s],
-                    int(self.collision_onsets[1:][s].sum()),
+                    self.collisions(window),
                 )
             )
         return rows

@@ -45,31 +45,33 @@ _, CROWD_FISH, CROWD_RADIUS_CM, _ = PROTOCOL_CASES[-1]
 """The near-collision screen's case: the protocol's last, 30 fish on R_C = 90 (18.8 cm apart), a crowded ring."""
 
 
-def lost_screen(policy_path: Path, settings: TrainSettings) -> int:
-    """Episodes with a lost fish (simhub.metrics.LOST_CM2) of the policy in the screen's `screen_episodes` (none: 0)."""
+def _screen_results(policy, n_fish: int, radius_cm: float, episodes: int, seed_offset: int, settings: TrainSettings):
+    """A screen's episodes of SCREEN_STEPS: a policy (a file, or any Policy) on `episodes` pools from select_seed +
+    seed_offset."""
     from simhub.episode import run_episodes
 
+    policy = load_policy_file(policy) if isinstance(policy, str | Path) else policy
+    return run_episodes(policy, n_fish, SCREEN_STEPS, episodes=episodes, seed=settings.select_seed + seed_offset,
+                        radius_cm=radius_cm, model=settings.model())  # fmt: skip
+
+
+def lost_screen(policy_path: Path, settings: TrainSettings) -> int:
+    """Episodes with a lost fish (simhub.metrics.LOST_CM2) of the policy in the screen's `screen_episodes` (none: 0)."""
     if not settings.screen_episodes:
         return 0
-
-    results = run_episodes(load_policy_file(policy_path), SCREEN_FISH, SCREEN_STEPS, episodes=settings.screen_episodes,
-                           seed=settings.select_seed + SCREEN_SEED_OFFSET, radius_cm=SCREEN_RADIUS_CM,
-                           model=settings.model())  # fmt: skip
+    results = _screen_results(policy_path, SCREEN_FISH, SCREEN_RADIUS_CM, settings.screen_episodes,
+                              SCREEN_SEED_OFFSET, settings)  # fmt: skip
     return sum(r.lost_fish() > 0 for r in results)
 
 
 def crowd_screen(policy, settings: TrainSettings) -> int:
     """Steady near-collision onsets of a policy (a file, or any Policy) in the near-collision screen's
     `crowd_screen_episodes` (none: 0)."""
-    from simhub.episode import run_episodes
-
     if not settings.crowd_screen_episodes:
         return 0
-    policy = load_policy_file(policy) if isinstance(policy, str | Path) else policy
-    results = run_episodes(policy, CROWD_FISH, SCREEN_STEPS, episodes=settings.crowd_screen_episodes,
-                           seed=settings.select_seed + CROWD_SCREEN_SEED_OFFSET, radius_cm=CROWD_RADIUS_CM,
-                           model=settings.model())  # fmt: skip
-    return sum(int(row["collisions"]) for r in results for row in r.rows() if row["window"] == "steady")
+    results = _screen_results(policy, CROWD_FISH, CROWD_RADIUS_CM, settings.crowd_screen_episodes,
+                              CROWD_SCREEN_SEED_OFFSET, settings)  # fmt: skip
+    return sum(r.collisions("steady") for r in results)
 
 
 def screened_merge(

@@ -26,8 +26,6 @@ from simhub.errors import ShoalError, require_choice
 
 GAP_FEATURE_CM = 10.0
 """Features 3 and 4 are the gap errors in units of 10 cm (agents.features)."""
-D_HAT_FEATURE_CM = 100.0
-"""Centimetres per unit of the expected-distance features d_hat_ij / 100 (agents.features)."""
 _TEACHER = ClassicalController()
 """The demonstrator of `ValueConfig.teacher_weight` (R_E 40 cm, the task's default)."""
 
@@ -113,24 +111,22 @@ class ValueBased(Algorithm):
 
     def _teacher_loss(self, q_all: torch.Tensor, batch: Batch) -> torch.Tensor:
         """The large-margin term: how far the classical controller's action falls short of the best by margin."""
-        taught = torch.from_numpy(_TEACHER.act(observation_of(batch.features.numpy())))
+        obs = observation_of(batch.features.numpy())
+        taught = torch.from_numpy(_TEACHER.act(obs))
         margins = torch.full_like(q_all, self.config.teacher_margin)
         margins.scatter_(-1, taught[..., None], 0.0)
         shortfall = (q_all + margins).amax(dim=-1) - q_all.gather(-1, taught[..., None]).squeeze(-1)
         if self.config.teacher_gate_cm <= 0:
             return shortfall.mean()
         gap_error_cm = batch.features[..., 3:5].abs().amax(dim=-1) * GAP_FEATURE_CM  # (B, N)
-        taught_here = gap_error_cm > self.config.teacher_gate_cm
-        if self.config.teacher_close_cm > 0:
-            # d_ij from its features: exact unless the gap error was clipped (beyond 100 cm), past any gate anyway
-            observed_cm = batch.features[..., 3:5] * GAP_FEATURE_CM + batch.features[..., 11:13] * D_HAT_FEATURE_CM
-            crowded = observed_cm.amin(dim=-1) < self.config.teacher_close_cm
-            if self.config.teacher_close_teaches == "speed":
-                crowded_only = crowded & ~taught_here
-                speed_shortfall = self._speed_shortfall(q_all, taught)
-                return ((shortfall * taught_here).sum() + (speed_shortfall * crowded_only).sum()) / shortfall.numel()
-            taught_here |= crowded
-        return (shortfall * taught_here).sum() / shortfall.numel()
+        gapped = gap_error_cm > self.config.teacher_gate_cm
+        # d_ij, d_ik as observed: exact unless the gap error was clipped (beyond 100 cm), past any gate anyway
+        crowded = torch.from_numpy(obs[..., 3:5].min(axis=-1) < self.config.teacher_close_cm)
+        if self.config.teacher_close_teaches == "speed":
+            loss = shortfall * gapped + self._speed_shortfall(q_all, taught) * (crowded & ~gapped)
+        else:
+            loss = shortfall * (gapped | crowded)
+        return loss.sum() / shortfall.numel()
 
     def _speed_shortfall(self, q_all: torch.Tensor, taught: torch.Tensor) -> torch.Tensor:
         """How far the best action at the teacher's speed level falls short of the best at another level by margin."""
