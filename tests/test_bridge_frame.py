@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from agents.radio.bridge import WATCHDOG_S, BridgeCore
@@ -153,6 +153,9 @@ def test_truncated_frames_are_counted_and_never_passed_on_and_do_not_hide_the_ne
             end = data.draw(st.integers(start + 1, len(frame) if start else len(frame) - 1))  # some bytes stay
             frame = frame[:start] + frame[end:]
         stream += frame
+    # two cuts can splice back into the very bytes of a frame they cut (one's sync byte, the next one's rest): a
+    # valid frame no reader could refuse, so not a case of this property
+    assume(not any(frames[i] in stream for i in cut))
     r = reader()
     got = r.feed(stream) + r.flush()
     assert [g.encode() for g in got] == [f for i, f in enumerate(frames) if i not in cut]
