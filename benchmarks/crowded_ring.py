@@ -6,7 +6,10 @@ Each episode runs --fish fish on R_C = --radius for 1500 steps. In its steady wi
 between fish that follow each other around the circle are measured every step: the episode has a hole when the
 mean over the window of its largest arc exceeds --hole-factor times the equal spacing (2 pi R_C / N); a hole
 lets the rest close up. Near-collisions are the protocol's (onsets of two centres closer than a body width, 10 cm).
-`--plot` draws, for the worst episode of each policy (most near-collisions), every arc against time.
+`--plot` draws, for the worst episode of each policy (most near-collisions), every arc against time. Each row also
+gives how often the fish swim at each of the three speed levels in the window; `--hold K` holds every action K steps
+(a training decision's action_repeat), to show what deciding only every K-th step costs a crowded ring.
+Heavy tails: one ring with a hole can carry most of a policy's count, so compare policies on 300 episodes.
 """
 
 from __future__ import annotations
@@ -32,9 +35,30 @@ def arcs_cm(result: EpisodeResult, radius_cm: float) -> np.ndarray:
     return np.diff(np.concatenate([angles, angles[:, :1] + 2 * np.pi], axis=-1), axis=-1) * radius_cm
 
 
-def count(policy: str, n_fish: int, radius_cm: float, episodes: int, seed: int, hole_factor: float) -> dict:
-    """Near-collisions of `episodes` from `seed`, how many fall in episodes with a hole, and the arcs' medians."""
-    results = run_episodes(load_policy(policy), n_fish, STEPS, episodes=episodes, seed=seed, radius_cm=radius_cm)
+class Held:
+    """A policy whose action is chosen every `hold` steps and held in between (as a training decision holds it)."""
+
+    def __init__(self, policy, hold: int) -> None:
+        self.policy, self.hold, self.meta = policy, hold, getattr(policy, "meta", {})
+        self.steps, self.action = 0, None
+
+    def reset(self) -> None:
+        self.steps = 0
+        self.policy.reset()
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        if self.steps % self.hold == 0:
+            self.action = np.asarray(self.policy.act(obs))
+        self.steps += 1
+        return self.action
+
+
+def count(policy: str, n_fish: int, radius_cm: float, episodes: int, seed: int, hole_factor: float,
+          hold: int = 1) -> dict:  # fmt: skip
+    """Near-collisions of `episodes` from `seed`, how many fall in episodes with a hole, the arcs' medians and the
+    speed levels' shares."""
+    controller = load_policy(policy) if hold == 1 else Held(load_policy(policy), hold)
+    results = run_episodes(controller, n_fish, STEPS, episodes=episodes, seed=seed, radius_cm=radius_cm)
     steady = window_slice("steady", STEPS)
     spacing_cm = 2 * np.pi * radius_cm / n_fish
     rows = []
@@ -44,8 +68,11 @@ def count(policy: str, n_fish: int, radius_cm: float, episodes: int, seed: int, 
     collisions, largest, smallest = (np.array(c) for c in zip(*rows, strict=True))
     holed = largest > hole_factor * spacing_cm
     worst = int(np.argmax(collisions))
+    speed_level = np.stack([r.actions[steady] for r in results]) // 5  # (episodes, steps, fish): 0 low .. 2 high
     return {
         "policy": policy,
+        "hold_steps": hold,
+        "speed_level_shares": [float((speed_level == k).mean()) for k in range(3)],
         "episodes": episodes,
         "near_collisions": int(collisions.sum()),
         "episodes_with_near_collisions": int((collisions > 0).sum()),
@@ -106,17 +133,21 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=30)
     parser.add_argument("--seed", type=int, default=20000)
     parser.add_argument("--hole-factor", type=float, default=1.5)
+    parser.add_argument("--hold", type=int, default=1, help="hold every action this many steps (default 1: none)")
     parser.add_argument("--out", help="write the counts here (JSON)")
     parser.add_argument("--plot", help="write the worst episodes' arcs here (PNG)")
     args = parser.parse_args()
-    counts = [count(p, args.fish, args.radius, args.episodes, args.seed, args.hole_factor)
+    if args.hold < 1:
+        parser.error(f"--hold must be an integer >= 1, got {args.hold}")
+    counts = [count(p, args.fish, args.radius, args.episodes, args.seed, args.hole_factor, args.hold)
               for p in tqdm(args.policy, desc="policies", disable=None)]  # fmt: skip
     for c in counts:
         print(f"{c['policy']}: {c['near_collisions']} near-collisions in {c['episodes_with_near_collisions']} of "
               f"{c['episodes']} episodes; {c['episodes_with_a_hole']} with a hole, holding "
               f"{c['near_collisions_in_holed_episodes']}; median largest / smallest arc "
               f"{c['median_largest_arc_cm']:.1f} / {c['median_smallest_arc_cm']:.1f} cm; worst seed {c['worst_seed']} "
-              f"({c['worst_near_collisions']})")  # fmt: skip
+              f"({c['worst_near_collisions']}); speed low / middle / high "
+              f"{' / '.join(f'{share:.0%}' for share in c['speed_level_shares'])}")  # fmt: skip
     if args.plot:
         plot(counts, args.radius, args.fish, Path(args.plot))
     if args.out:

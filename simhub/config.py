@@ -122,6 +122,9 @@ class TaskConfig:
     """c of the crowding term r_i -= c sum_j max(0, min(proximity_cm, d_hat_ij) - d_ij) (0: the paper's reward)."""
     proximity_cm: float = 14.0
     """Neighbours closer than this (and than their target distance d_hat_ij) cost the crowding term, cm."""
+    effort_weight: float = 0.0
+    """k of the effort term r_i -= k |speed level - middle| per step, cm (0: the paper's reward): the low and the
+    high speed cost k each, so the middle speed is kept unless leaving it buys more than k of the other terms."""
     episode_steps: int = 300
     """Steps per training episode."""
     radius_range_cm: tuple[float, float] = (60.0, 90.0)
@@ -174,6 +177,7 @@ class TaskConfig:
         require_positive("tracking_weight", self.tracking_weight)
         require_non_negative("proximity_weight", self.proximity_weight)
         require_positive("proximity_cm", self.proximity_cm)
+        require_non_negative("effort_weight", self.effort_weight)
         for name in ("pair_arcs_fraction", "wide_start_fraction", "bunched_start_fraction", "unordered_start_fraction"):
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:

@@ -386,6 +386,8 @@ class Pool:
             planes = (self.reward_observer or self.observer).observe_planes(poses)[0]
         task = self.task
         r = reward_of_planes(planes, task.tracking_weight, task.proximity_weight, task.proximity_cm)
+        if task.effort_weight:  # the low and high speed levels (index // 5 of 0 and 2) cost k; STOP costs nothing
+            r -= task.effort_weight * np.where(a == STOP, 0, np.abs(a // 5 - 1))
         return StepResult(self.obs, r, self.step_count >= task.episode_steps)
 
     def _checked_actions(self, actions) -> tuple[np.ndarray, bool]:

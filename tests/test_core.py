@@ -7,7 +7,7 @@ import pytest
 
 from agents import ClassicalController
 from simhub import Formation, ModelConfig, Pool, ShoalError, TaskConfig, action_index
-from simhub.actions import DELTA_ALPHA_TABLE_RAD, DELTA_P_CM, heading_change_rad
+from simhub.actions import DELTA_ALPHA_TABLE_RAD, DELTA_P_CM, STOP, heading_change_rad
 from simhub.observation import reward
 
 POLICY = ClassicalController()
@@ -154,6 +154,23 @@ def test_the_pool_pays_the_crowding_term_its_task_names():
     assert rewards[1][0, 2] == rewards[0][0, 2]  # the far one does not
 
 
+def test_the_effort_term_charges_the_low_and_high_speeds_alike_and_nothing_else():
+    formation = Formation.make(3, 80.0)
+    actions = np.array([[2, 7, 12]], np.int64)  # straight at the low, middle and high speed
+    rewards = []
+    for weight in (0.0, 1.5):
+        pool = Pool(3, seed=0, formation=formation, task=TaskConfig(effort_weight=weight))
+        pool.reset()
+        rewards.append(pool.step(actions).reward)
+    np.testing.assert_array_equal(rewards[0] - rewards[1], [[1.5, 0.0, 1.5]])
+    pool = Pool(3, seed=0, formation=formation, task=TaskConfig(effort_weight=1.5))
+    pool.reset()
+    stopped = pool.step(np.array([[STOP, STOP, STOP]], np.int64)).reward
+    pool = Pool(3, seed=0, formation=formation)
+    pool.reset()
+    np.testing.assert_array_equal(stopped, pool.step(np.array([[STOP, STOP, STOP]], np.int64)).reward)
+
+
 def test_a_new_formation_takes_effect_at_once():
     pool = Pool(3, seed=0, formation=Formation.make(3, 80.0))
     pool.reset()
@@ -209,6 +226,8 @@ def test_bad_model_and_task_parameters_are_refused():
         TaskConfig(direction="up")
     with pytest.raises(ShoalError, match="proximity_weight must be a finite number >= 0, got -2"):
         TaskConfig(proximity_weight=-2)
+    with pytest.raises(ShoalError, match="effort_weight must be a finite number >= 0, got -1"):
+        TaskConfig(effort_weight=-1)
 
 
 def test_step_before_reset_is_refused():

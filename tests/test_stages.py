@@ -83,7 +83,7 @@ def test_a_resumed_two_stage_run_continues_the_taught_stage(tmp_path):
 
 
 def test_the_time_budget_is_split_between_the_stages_by_their_episodes():
-    settings = TrainSettings(episodes=24_000, teach_episodes=6_000, time_budget_s=3000.0)
+    settings = TrainSettings(episodes=24_000, teach_episodes=6_000, time_budget_s=3000.0, teach_action_repeat=None)
     assert settings.stage_budgets_s() == pytest.approx((2400.0, 600.0))
     assert TrainSettings(time_budget_s=900.0).stage_budgets_s() == (900.0, 900.0)
     teach = teach_settings(settings, tmp := __import__("pathlib").Path("/x"))
@@ -93,6 +93,16 @@ def test_the_time_budget_is_split_between_the_stages_by_their_episodes():
                                                        "teacher_close_cm": settings.teach_close_cm,
                                                        "teacher_close_teaches": settings.teach_close_teaches,
                                                        "epsilon_start": 0.1}  # fmt: skip
+
+
+def test_the_taught_stage_holds_its_decisions_for_teach_action_repeat_steps():
+    settings = TrainSettings(episodes=24_000, teach_episodes=6_000, time_budget_s=3000.0, teach_action_repeat=2)
+    teach = teach_settings(settings, __import__("pathlib").Path("/x"))
+    assert (teach.action_repeat, teach.teach_action_repeat) == (2, None)
+    # the budget follows the decisions: 24,000 / 4 against 6,000 / 2
+    assert settings.stage_budgets_s() == pytest.approx((3000.0 * 6 / 9, 3000.0 * 3 / 9))
+    same, _ = apply_overrides(TrainSettings(teach_episodes=6_000), {"teach_action_repeat": None})
+    assert teach_settings(same, __import__("pathlib").Path("/x")).action_repeat == same.action_repeat
 
 
 def test_ensemble_teach_episodes_gives_each_member_its_own_taught_stage():
@@ -108,6 +118,8 @@ def test_ensemble_teach_episodes_gives_each_member_its_own_taught_stage():
         ({"ensemble": 2, "ensemble_teach_episodes": [6144]}, "needs one teach_episodes per member (2), got [6144]"),
         ({"teach_epsilon": 2.0}, "teach_epsilon must be in [0, 1], got 2.0"),
         ({"teach_weight": -1.0}, "teach_weight must be a finite number >= 0"),
+        ({"teach_action_repeat": 0}, "teach_action_repeat must be an integer >= 1, got 0"),
+        ({"teach_action_repeat": 7}, "episode_steps (300) must be a multiple of teach_action_repeat (7)"),
     ],
 )
 def test_bad_taught_stage_settings_are_one_line(overrides, message):
@@ -130,9 +142,10 @@ def test_c2vdns_defaults_are_the_recipe_two_members_each_taught_after():
     assert (recipe.members, recipe.teach_plan, recipe.time_budget_s) == (2, (6144, 6144), 3150.0)
     assert [member_settings(recipe, k).teach_episodes for k in (0, 1)] == [6144, 6144]
     member_budget = 3150.0 * 0.95  # the merge's reserve kept
-    assert member_settings(recipe, 1).stage_budgets_s() == pytest.approx(
-        (member_budget * 24 / 30.144, member_budget * 6.144 / 30.144)
+    assert member_settings(recipe, 1).stage_budgets_s() == pytest.approx(  # by decisions: 24,000 / 4 and 6,144 / 2
+        (member_budget * 6 / 9.072, member_budget * 3.072 / 9.072)
     )
+    assert teach_settings(member_settings(recipe, 1), __import__("pathlib").Path("/x")).action_repeat == 2
     three, _ = apply_overrides(recipe, {"ensemble": 3})
     assert three.teach_plan == (6144, 6144, 6144)  # the recipe's None follows the ensemble it is given
     shorter, _ = apply_overrides(recipe, {"episodes": 1000})

@@ -89,6 +89,8 @@ class TrainSettings:
     """c of the crowding term: a neighbour closer than min(proximity_cm, d_hat_ij) costs c per cm more (0: off)."""
     proximity_cm: float = 14.0
     """Distance under which a neighbour costs the crowding term, cm (near-collisions are counted under 10)."""
+    effort_weight: float = 0.0
+    """k of the effort term: the low and the high speed level cost k cm of reward a step (simhub.TaskConfig; 0: off)."""
     stream_rule: str = "mean"
     """How fish use the per-agent streams in the exported policy: 'mean' of the streams or 'mod' (i mod 3)."""
     select_every: int = 24
@@ -134,6 +136,11 @@ class TrainSettings:
     """The second stage's teacher_close_teaches: what those crowded agents are taught, 'action' or 'speed'."""
     teach_epsilon: float = 0.1
     """The second stage's epsilon_start (it decays to epsilon_end over a sixth of its episodes, as the first's)."""
+    teach_action_repeat: int | None = 2
+    """The second stage's action_repeat: steps each of its training decisions holds its action (None: the run's
+    own). The deployed policy decides every step; at 2 the taught stage learns values closer to that, and its 30-fish
+    near-collisions fell by 17-18% on two bases at no lost fish (docs/learning.md, "Near-collisions and the control
+    rate"); its decisions, and so its time, double."""
     ensemble_teach_episodes: tuple[int, ...] | None = None
     """Member k's teach_episodes, one per member (taught and untaught members merged into one file); empty: every
     member takes the run's own. None: the recipe's (`teach_plan`): every member of c2vdn's ensemble taught for
@@ -217,6 +224,13 @@ class TrainSettings:
         require_choice("teach_close_teaches", self.teach_close_teaches, TEACHER_CLOSE_TEACHES)
         if not 0.0 <= self.teach_epsilon <= 1.0:
             raise ShoalError(f"teach_epsilon must be in [0, 1], got {self.teach_epsilon!r}")
+        if self.teach_action_repeat is not None:
+            repeat = self.teach_action_repeat
+            if isinstance(repeat, bool) or int(repeat) != repeat or repeat < 1:
+                raise ShoalError(f"teach_action_repeat must be an integer >= 1, got {repeat!r}")
+            if self.episode_steps % repeat:
+                raise ShoalError(f"episode_steps ({self.episode_steps}) must be a multiple of teach_action_repeat "
+                                 f"({repeat})")  # fmt: skip
         if self.members > 1 and self.stream_rule != "mean":
             raise ShoalError(f"ensemble={self.members} averages the members' streams: it needs stream_rule 'mean', "
                              f"got {self.stream_rule!r}")  # fmt: skip
@@ -253,11 +267,18 @@ class TrainSettings:
         """Whether the run (or any member of it) has a taught second stage."""
         return any(self.teach_plan)
 
+    @property
+    def taught_action_repeat(self) -> int:
+        """The taught stage's action_repeat: teach_action_repeat, or the run's own."""
+        return self.action_repeat if self.teach_action_repeat is None else int(self.teach_action_repeat)
+
     def stage_budgets_s(self) -> tuple[float, float]:
-        """The time budget of the first and the taught stage: split in proportion to their episodes (0: none)."""
+        """The time budget of the first and the taught stage: split in proportion to their decisions (episodes over
+        action_repeat; 0: none)."""
         if not self.time_budget_s or not self.teach_episodes:
             return self.time_budget_s, self.time_budget_s
-        share = self.teach_episodes / (self.episodes + self.teach_episodes)
+        first, taught = self.episodes / self.action_repeat, self.teach_episodes / self.taught_action_repeat
+        share = taught / (first + taught)
         return self.time_budget_s * (1.0 - share), self.time_budget_s * share
 
     def model(self) -> ModelConfig:
@@ -279,6 +300,7 @@ class TrainSettings:
             tracking_weight=self.tracking_weight,
             proximity_weight=self.proximity_weight,
             proximity_cm=self.proximity_cm,
+            effort_weight=self.effort_weight,
             episode_steps=self.episode_steps,
             min_arc_rad=math.radians(self.min_arc_deg),
             pair_arcs_fraction=self.pair_arcs_fraction,

@@ -69,8 +69,8 @@ def _epsilon(config, env_steps: int, total_env_steps: int) -> float:
 
 RESUME_KEYS = (
     "algo", "n_fish", "mixed_fish", "seed", "n_envs", "slot_sampling", "dynamics", "reward_from", "obs_smoothing",
-    "action_repeat", "tracking_weight", "proximity_weight", "proximity_cm", "stream_rule", "episode_steps",
-    "neighbours", "reward_neighbours",
+    "action_repeat", "tracking_weight", "proximity_weight", "proximity_cm", "effort_weight", "stream_rule",
+    "episode_steps", "neighbours", "reward_neighbours",
 )  # fmt: skip
 
 
@@ -129,10 +129,14 @@ PER_MEMBER = {"ensemble_teachers": float, "ensemble_teach_episodes": int}
 """Settings of one value per ensemble member, any count: the type of each value (an int may stand for a float)."""
 RECIPE_NONE = {"ensemble": 1, "ensemble_teach_episodes": ()}
 """Settings whose default None stands for the recipe's value, with the type a value given for them must have."""
+NULLABLE = ("teach_action_repeat",)
+"""Settings that take JSON null (None: the run's own value)."""
 
 
 def _typed(key: str, value, current, what: str):
     """`value` if it has the type of the field's current value (an int may stand for a float), else ShoalError."""
+    if value is None and key in NULLABLE:
+        return None
     if current is None and key in RECIPE_NONE:  # None there means the recipe's value: a value has its type
         current = RECIPE_NONE[key]
     expected = type(current)
