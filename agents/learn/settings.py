@@ -139,8 +139,8 @@ class TrainSettings:
     teach_action_repeat: int | None = 2
     """The second stage's action_repeat: steps each of its training decisions holds its action (None: the run's
     own). The deployed policy decides every step; at 2 the taught stage learns values closer to that, and its 30-fish
-    near-collisions fell by 17-18% on two bases at no lost fish (docs/learning.md, "Near-collisions and the control
-    rate"); its decisions, and so its time, double."""
+    near-collisions fell by 17-18% on two bases at no lost fish, for a higher err_t (docs/learning.md, "Near-collisions
+    and the control rate"); its decisions, and so its time, double."""
     ensemble_teach_episodes: tuple[int, ...] | None = None
     """Member k's teach_episodes, one per member (taught and untaught members merged into one file); empty: every
     member takes the run's own. None: the recipe's (`teach_plan`): every member of c2vdn's ensemble taught for
