@@ -22,6 +22,7 @@ import numpy as np
 from tqdm import tqdm
 
 from agents import load_policy
+from simhub.actions import SPEED_LEVELS, TURNS
 from simhub.episode import EpisodeResult, run_episodes
 from simhub.metrics import window_slice
 
@@ -68,11 +69,11 @@ def count(policy: str, n_fish: int, radius_cm: float, episodes: int, seed: int, 
     collisions, largest, smallest = (np.array(c) for c in zip(*rows, strict=True))
     holed = largest > hole_factor * spacing_cm
     worst = int(np.argmax(collisions))
-    speed_level = np.stack([r.actions[steady] for r in results]) // 5  # (episodes, steps, fish): 0 low .. 2 high
+    speed_level = np.stack([r.actions[steady] for r in results]) // len(TURNS)  # (episodes, steps, fish)
     return {
         "policy": policy,
         "hold_steps": hold,
-        "speed_level_shares": [float((speed_level == k).mean()) for k in range(3)],
+        "speed_level_shares": [float((speed_level == k).mean()) for k in range(len(SPEED_LEVELS))],
         "episodes": episodes,
         "near_collisions": int(collisions.sum()),
         "episodes_with_near_collisions": int((collisions > 0).sum()),

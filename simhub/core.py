@@ -23,7 +23,7 @@ from typing import NamedTuple
 import numpy as np
 
 from simhub import noise
-from simhub.actions import N_ACTIONS, STOP, validate_actions
+from simhub.actions import N_ACTIONS, SPEED_LEVELS, STOP, TURNS, validate_actions
 from simhub.config import ModelConfig, TaskConfig
 from simhub.dynamics import make_dynamics
 from simhub.errors import ShoalError, require_finite
@@ -34,6 +34,8 @@ from simhub.observation import OBS_SIZE, FormationObserver, Observation, reward_
 
 # Noise channels of a step key: observation error at step k (0, 1, 2), motion error of step k -> k+1 (3, 4, 5),
 # drawn side by side in pairs: [..., c, 0] is channel c of the observation, [..., c, 1] channel c of the motion.
+MIDDLE_SPEED = SPEED_LEVELS.index("middle")
+"""The speed level the effort term (TaskConfig.effort_weight) does not charge."""
 _STEP_CHANNELS = (0, 3, 1, 4, 2, 5)
 _NOISE_DRAWS = 1024
 """Fish-steps of step noise drawn at a time: a small pool draws the noise of many steps in one go (at most
@@ -386,8 +388,8 @@ class Pool:
             planes = (self.reward_observer or self.observer).observe_planes(poses)[0]
         task = self.task
         r = reward_of_planes(planes, task.tracking_weight, task.proximity_weight, task.proximity_cm)
-        if task.effort_weight:  # the low and high speed levels (index // 5 of 0 and 2) cost k; STOP costs nothing
-            r -= task.effort_weight * np.where(a == STOP, 0, np.abs(a // 5 - 1))
+        if task.effort_weight:  # the low and high speed levels cost k, the middle one and STOP nothing
+            r -= task.effort_weight * np.where(a == STOP, 0, np.abs(a // len(TURNS) - MIDDLE_SPEED))
         return StepResult(self.obs, r, self.step_count >= task.episode_steps)
 
     def _checked_actions(self, actions) -> tuple[np.ndarray, bool]:

@@ -187,15 +187,16 @@ class TrainSettings:
                 validate_n_fish(count)
             except ShoalError as e:
                 raise ShoalError(f"mixed_fish: {e} (0: every episode has n_fish fish)") from None
-        for name in ("episodes", "n_envs", "checkpoint_every", "action_repeat", "episode_steps", "select_episodes",
-                     "select_steps", "ensemble"):  # fmt: skip
+        repeats = ("action_repeat",) if self.teach_action_repeat is None else ("action_repeat", "teach_action_repeat")
+        for name in ("episodes", "n_envs", "checkpoint_every", "episode_steps", "select_episodes", "select_steps",
+                     "ensemble", *repeats):  # fmt: skip
             value = self.members if name == "ensemble" else getattr(self, name)
             if isinstance(value, bool) or int(value) != value or value < 1:
                 raise ShoalError(f"{name} must be an integer >= 1, got {value!r}")
-        if self.episode_steps % self.action_repeat:
-            raise ShoalError(
-                f"episode_steps ({self.episode_steps}) must be a multiple of action_repeat ({self.action_repeat})"
-            )
+        for name in repeats:  # a training decision holds its action this many steps: whole decisions per episode
+            if self.episode_steps % getattr(self, name):
+                raise ShoalError(f"episode_steps ({self.episode_steps}) must be a multiple of {name} "
+                                 f"({getattr(self, name)})")  # fmt: skip
         if isinstance(self.ensemble_teachers, list | tuple):
             object.__setattr__(self, "ensemble_teachers", tuple(float(w) for w in self.ensemble_teachers))
         if self.ensemble_teachers and len(self.ensemble_teachers) != self.members:
@@ -224,13 +225,6 @@ class TrainSettings:
         require_choice("teach_close_teaches", self.teach_close_teaches, TEACHER_CLOSE_TEACHES)
         if not 0.0 <= self.teach_epsilon <= 1.0:
             raise ShoalError(f"teach_epsilon must be in [0, 1], got {self.teach_epsilon!r}")
-        if self.teach_action_repeat is not None:
-            repeat = self.teach_action_repeat
-            if isinstance(repeat, bool) or int(repeat) != repeat or repeat < 1:
-                raise ShoalError(f"teach_action_repeat must be an integer >= 1, got {repeat!r}")
-            if self.episode_steps % repeat:
-                raise ShoalError(f"episode_steps ({self.episode_steps}) must be a multiple of teach_action_repeat "
-                                 f"({repeat})")  # fmt: skip
         if self.members > 1 and self.stream_rule != "mean":
             raise ShoalError(f"ensemble={self.members} averages the members' streams: it needs stream_rule 'mean', "
                              f"got {self.stream_rule!r}")  # fmt: skip
