@@ -65,6 +65,8 @@ from bench_floor import (
 ROOT = Path(__file__).resolve().parents[1]
 FISH = 10
 CYCLE_STEPS = 10
+WRITING_REPEATS = 20
+"""The writing side is fed the golden recording's messages this many times over (about 18,000)."""
 """Distinct steps of payloads the publishers cycle through (each step's values, step and stamp differ)."""
 MATCH_TIMEOUT_S = 30.0
 IDLE_WINDOW_S = 0.05
@@ -464,6 +466,101 @@ def cost(arm: str, pairs: int, fish: int, steps: int, policy: str, folder: Path,
     return out
 
 
+def golden_messages(repeats: int = WRITING_REPEATS) -> list[tuple[str, bytes, int]]:
+    """The shoal messages of the golden 4-fish recording (key, payload, log time), `repeats` times one after the
+    other (log times shifted), what the writing side is fed."""
+    from replay.recording import read_recording
+
+    rec = read_recording(ROOT / "tests" / "golden" / "lockstep_4fish_default.mcap")
+    once = [(e.topic, e.data, e.log_time_ns) for e in rec.entries if e.schema.startswith("shoal.")]
+    span = once[-1][2] - once[0][2] + 1
+    return [(topic, data, t + k * span) for k in range(repeats) for topic, data, t in once]
+
+
+def _schema_bytes(kind: str) -> bytes:
+    from simhub.wire.messages import MESSAGE_TYPES
+
+    return json.dumps(MESSAGE_TYPES[kind].json_schema()).encode()
+
+
+def write_mcap_python(messages: list[tuple[str, bytes, int]], path: Path) -> None:
+    """mcap's pure-Python Writer (the recorder's until 2026-12-24 night): one JSON channel per key with its type's
+    schema, zstd chunks of the recorder's size."""
+    from mcap.writer import CompressionType, Writer
+
+    from replay.recorder import CHUNK_BYTES, message_type
+
+    with open(path, "wb") as stream:
+        writer = Writer(stream, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
+        writer.start(profile="shoal", library="bench")
+        schemas: dict[str, int] = {}
+        channels: dict[str, int] = {}
+        for topic, payload, log_time_ns in messages:
+            channel = channels.get(topic)
+            if channel is None:
+                kind = message_type(payload)
+                if kind not in schemas:
+                    schemas[kind] = writer.register_schema(kind, "jsonschema", _schema_bytes(kind))
+                channel = channels[topic] = writer.register_channel(topic, "json", schemas[kind])
+            writer.add_message(channel, log_time_ns, payload, log_time_ns)
+        writer.finish()
+
+
+def write_sdk(messages: list[tuple[str, bytes, int]], path: Path) -> None:
+    """The Foxglove SDK's MCAP writer, as the recorder opens it, the same channels and messages."""
+    import foxglove
+    from foxglove.mcap import MCAPCompression, MCAPWriteOptions
+
+    from replay.recorder import CHUNK_BYTES, message_type
+
+    context = foxglove.Context()
+    options = MCAPWriteOptions(profile="shoal", chunk_size=CHUNK_BYTES, compression=MCAPCompression.Zstd,
+                               compression_threads=0)  # fmt: skip
+    writer = foxglove.open_mcap(path, context=context, writer_options=options)
+    channels: dict[str, foxglove.Channel] = {}
+    for topic, payload, log_time_ns in messages:
+        channel = channels.get(topic)
+        if channel is None:
+            kind = message_type(payload)
+            schema = foxglove.Schema(name=kind, encoding="jsonschema", data=_schema_bytes(kind))
+            channel = channels[topic] = foxglove.Channel(topic, message_encoding="json", schema=schema,
+                                                         context=context)  # fmt: skip
+        channel.log(payload, log_time=log_time_ns)
+    writer.close()
+
+
+def write_recorder(messages: list[tuple[str, bytes, int]], path: Path) -> None:
+    """The recorder's whole writing side (replay.recorder.Recorder.write: types, counts, scenes at SCENE_HZ)."""
+    from replay.recorder import Recorder
+
+    recorder = Recorder(path)
+    for message in messages:
+        recorder.write(*message)
+    recorder.finish()
+
+
+WRITERS = {"mcap_python": write_mcap_python, "sdk": write_sdk, "recorder": write_recorder}
+
+
+def writing_side(rounds: int, folder: Path) -> dict:
+    """CPU us per message of the recorder's writer (the Foxglove SDK's), of mcap's pure-Python Writer (the baseline,
+    the same messages and channels) and of the recorder's whole writing side, in turn, `rounds` each: no Zenoh."""
+    import numpy as np
+
+    messages = golden_messages()
+    times: dict[str, list[float]] = {arm: [] for arm in WRITERS}
+    for r in range(rounds):
+        for arm in list(WRITERS)[:: 1 if r % 2 == 0 else -1]:
+            path = folder / f"writing-{arm}-{r}.mcap"
+            start = time.process_time()
+            WRITERS[arm](messages, path)
+            times[arm].append((time.process_time() - start) / len(messages) * 1e6)
+            path.unlink()
+    medians = {arm: float(np.median(t)) for arm, t in times.items()}
+    return {"messages": len(messages), "rounds": rounds, "cpu_us_per_message": medians, "by_round": times,
+            "sdk_over_mcap_python": medians["sdk"] / medians["mcap_python"]}  # fmt: skip
+
+
 def others_running() -> list[str]:
     """The command lines of the other benchmarks running now (pgrep -f), this process excluded."""
     found = []
@@ -541,6 +638,16 @@ def format_tables(results: dict) -> str:
         + (" and gave up: measured beside them" if w["gave_up"] else ""),
         "",
     ]
+    ws = results.get("writing_side")
+    if ws:
+        c = ws["cpu_us_per_message"]
+        lines += [
+            f"Writing side, no Zenoh ({ws['messages']} messages of the golden run, {ws['rounds']} rounds each, "
+            f"alternating), CPU us a message: the Foxglove SDK's writer {c['sdk']:.2f}, mcap's pure-Python Writer "
+            f"{c['mcap_python']:.2f} (SDK / mcap: {ws['sdk_over_mcap_python']:.2f}); the recorder's whole writing "
+            f"side {c['recorder']:.2f}",
+            "",
+        ]
     t = results.get("throughput")
     if t:
         lines += [
@@ -618,6 +725,8 @@ def machine() -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rounds", type=int, default=5, help="throughput rounds, each a bare and a recorder run")
+    parser.add_argument("--writing-rounds", type=int, default=7,
+                        help="writing side: rounds of the recorder and of mcap's Python Writer, no Zenoh")  # fmt: skip
     parser.add_argument("--steps", type=int, default=5000, help="throughput: steps of 21 messages per run")
     parser.add_argument("--publishers", type=int, default=1, help="publisher processes sharing the fish")
     parser.add_argument("--pairs", type=int, default=5, help="cost: launch pairs without and with --record")
@@ -664,6 +773,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="shoal-bench-recorder-") as tmp:
         folder = Path(tmp)
         with tqdm(total=2 * (args.rounds + args.pairs + args.process_pairs + args.bare_pairs), desc="recorder") as bar:
+            if args.writing_rounds:
+                results["writing_side"] = writing_side(args.writing_rounds, folder)
             if args.rounds:
                 results["throughput"] = throughput(args.rounds, args.steps, args.publishers, folder, bar, gate)
             if args.pairs:

@@ -1,14 +1,16 @@
 """`shoal record`: every sample under the namespace to MCAP, one channel per key, with its message type's JSON Schema.
 
 log_time is when a sample reached the router (its Zenoh timestamp, ns since the Unix epoch; the
-recorder's clock on arrival for a sample without one and for liveliness changes), publish_time the
-message's own `stamp`. Chunks are zstd-compressed and closed at least every `flush_s`
+recorder's clock on arrival for a sample without one and for liveliness changes); publish_time is the same (the
+message's own `stamp` is in its JSON). The file is written by the Foxglove SDK's MCAP writer (Rust; about 2 us a
+message where mcap's pure-Python Writer took 11-19). Chunks are zstd-compressed and closed at least every `flush_s`
 seconds, so a recorder killed mid-run loses at most about that much (`shoal replay
 recover` keeps the rest). Beside the raw channels, swarm states are also drawn, at most `scene_hz`
 per second of log time (SCENE_HZ, what a display shows; 0: every state), as a
 `foxglove.SceneUpdate` on `/foxglove/scene` with the `world` -> `pool` `foxglove.FrameTransform`
 on `/tf` (replay.foxglove): those two channels carry the Foxglove SDK's protobuf schemas and
-encoding, the shoal channels JSON and their JSON Schemas; the camera's images (`NAMESPACE/camera/image`,
+encoding, the shoal channels JSON and their JSON Schemas (a message of no known type goes, as it came, on a
+channel of its key with the schema `{}`, shoal.Unchecked); the camera's images (`NAMESPACE/camera/image`,
 simhub.render) are `foxglove.CompressedImage` (JPEG) as they came, under the SDK's schema. Run metadata goes
 in MCAP metadata records:
 `shoal.run` at the start (what the recorder was told), `shoal.hub` at the end (the hub's
@@ -28,11 +30,10 @@ import time
 from collections import deque
 from pathlib import Path
 
+import foxglove
 import zenoh
+from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from foxglove.messages import CompressedImage
-from mcap.data_stream import RecordBuilder
-from mcap.records import ChunkIndex
-from mcap.writer import CompressionType, Writer
 
 from replay.foxglove import SCHEMAS, SceneEncoder
 from replay.recording import HUB_METADATA
@@ -64,45 +65,14 @@ SHUTDOWN_S = 2.0
 FINISH_RESERVE_S = 0.6
 """Of SHUTDOWN_S, kept for finishing the file and undeclaring (the quiet wait ends earlier if it must)."""
 IMAGE_SCHEMA = CompressedImage.get_schema()
+UNCHECKED_SCHEMA = foxglove.Schema(name="shoal.Unchecked", encoding="jsonschema", data=b"{}")
+"""The schema of a channel for messages of no known type (malformed, foreign): `{}`, recorded as they came."""
 MALLOC_ARENAS = 2
 """glibc malloc arenas the recorder keeps (M_ARENA_MAX): payloads allocated on Zenoh's threads and freed on the
 writing thread otherwise spread over one arena per thread, and a 10-fish soak's RSS grew by half as much again."""
 _M_ARENA_MAX = -8
 _TYPE_PREFIX = b'{"type":"'
-_STAMP = re.compile(rb'"stamp":([-+0-9.eE]{1,32})')
 _NEIGHBOURS = re.compile(rb'"fish":(\d+).*"neighbours":\[(\d+),(\d+)\]')
-
-
-class PackedChunkIndex:
-    """An MCAP ChunkIndex kept as its record's bytes until the summary is written (about 0.4 KB instead of 2.6 KB
-    at 33 channels: the file's summary needs one per closed chunk, so a long run holds thousands)."""
-
-    __slots__ = ("record",)
-
-    def __init__(self, index) -> None:
-        builder = RecordBuilder()
-        index.write(builder)
-        self.record = builder.end()
-
-    def write(self, stream) -> None:
-        """Write the record into the summary as mcap's ChunkIndex.write would."""
-        stream.write(self.record)
-
-
-def pack_chunk_indexes(writer: Writer) -> int:
-    """Pack the chunk indexes `writer` holds (mcap keeps them in a private list; none is packed if that changes)."""
-    indexes = getattr(writer, "_Writer__chunk_indices", None)
-    if not isinstance(indexes, list):
-        return 0
-    packed = 0
-    for i in range(len(indexes) - 1, -1, -1):  # the newest first: the older ones are packed already
-        if isinstance(indexes[i], PackedChunkIndex):
-            break
-        if not isinstance(indexes[i], ChunkIndex):
-            return packed
-        indexes[i] = PackedChunkIndex(indexes[i])
-        packed += 1
-    return packed
 
 
 def check_flush_s(flush_s: float) -> float:
@@ -131,18 +101,6 @@ def message_type(payload: bytes) -> str | None:
         return None
     kind = data.get("type") if isinstance(data, dict) else None
     return kind if isinstance(kind, str) else None
-
-
-def message_stamp_ns(payload: bytes) -> int | None:
-    """The message's own "stamp" (s) as ns, found without parsing the whole payload; None if it has none."""
-    found = _STAMP.search(payload)
-    if found is None:
-        return None
-    try:
-        stamp = float(found.group(1))
-    except ValueError:
-        return None
-    return int(stamp * 1e9) if 0 <= stamp < 1e11 else None
 
 
 class Recorder:
@@ -174,14 +132,19 @@ class Recorder:
         """Messages received and written."""
         self.drawn = 0
         """Messages drawn from them for Foxglove (scene, transforms) and written."""
-        self._schemas: dict[str, int] = {}
-        self._channels: dict[tuple[str, str | None], int] = {}
+        self._channels: dict[tuple[str, str | None], foxglove.Channel] = {}
         self._scenes = SceneEncoder()
+        self._observations: dict[str, bytes] = {}
+        """The latest observation on each key since the last scene: its neighbours are read when one is drawn."""
+        self._typed: dict[str, tuple[bytes, foxglove.Channel, str | None]] = {}
+        """Per key, the last message's type prefix, its channel and type: the same prefix needs no lookup."""
         self._last_status: bytes | None = None
-        self._stream = open(self.path, "wb")  # noqa: SIM115 - closed in finish()
-        self._writer = Writer(self._stream, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
-        self._writer.start(profile=PROFILE, library="shoal")
-        self._writer.add_metadata(RUN_METADATA, {"started": f"{time.time():.6f}", **self.meta})
+        self._context = foxglove.Context()
+        """This file's own: its channels reach no other sink (a server, another recorder in the process)."""
+        options = MCAPWriteOptions(profile=PROFILE, chunk_size=CHUNK_BYTES, compression=MCAPCompression.Zstd,
+                                   compression_threads=0)  # fmt: skip  # no helper threads beside the swarm's
+        self._writer = foxglove.open_mcap(self.path, context=self._context, writer_options=options)
+        self._writer.write_metadata(RUN_METADATA, {"started": f"{time.time():.6f}", **self.meta})
         self._last_flush = time.monotonic()
 
     # samples: pulled from the subscribers' own FIFO channels by the writing thread, no Python callback in between
@@ -206,64 +169,70 @@ class Recorder:
         self.pending.append((key, LivelinessChange(now, key, alive).encode(), int(now * 1e9)))
 
     # the writing side
-    def _schema_id(self, kind: str | None) -> int:
-        if kind is None or kind not in MESSAGE_TYPES:
-            return 0  # no schema: MCAP's "schemaless" channel
-        if kind not in self._schemas:
-            schema = MESSAGE_TYPES[kind].json_schema()
-            self._schemas[kind] = self._writer.register_schema(kind, "jsonschema", json.dumps(schema).encode())
-        return self._schemas[kind]
-
-    def _channel_id(self, topic: str, kind: str | None) -> int:
+    def _channel(self, topic: str, kind: str | None) -> foxglove.Channel:
+        """The JSON channel of `topic` for messages of type `kind`; one of no known type gets UNCHECKED_SCHEMA."""
         key = (topic, kind if kind in MESSAGE_TYPES else None)
         channel = self._channels.get(key)
         if channel is None:
-            channel = self._writer.register_channel(topic, "json", self._schema_id(key[1]))
+            if key[1] is None:
+                schema = UNCHECKED_SCHEMA
+            else:
+                schema = foxglove.Schema(name=kind, encoding="jsonschema",
+                                         data=json.dumps(MESSAGE_TYPES[kind].json_schema()).encode())  # fmt: skip
+            channel = foxglove.Channel(topic, message_encoding="json", schema=schema, context=self._context)
             self._channels[key] = channel
         return channel
 
-    def _foxglove_channel_id(self, topic: str, schema=None) -> int:
-        """The channel of a Foxglove topic, registered with the SDK's schema and encoding (protobuf)."""
+    def _foxglove_channel(self, topic: str, schema=None) -> foxglove.Channel:
+        """The channel of a Foxglove topic, with the SDK's schema and encoding (protobuf)."""
         schema = schema or SCHEMAS[topic]
         key = (topic, schema.name)
         channel = self._channels.get(key)
         if channel is None:
-            schema_id = self._writer.register_schema(schema.name, schema.encoding, schema.data)
-            channel = self._writer.register_channel(topic, schema.encoding, schema_id)
+            channel = foxglove.Channel(topic, message_encoding=schema.encoding, schema=schema, context=self._context)
             self._channels[key] = channel
         return channel
 
     def write(self, topic: str, payload: bytes, log_time_ns: int) -> None:
         """Write one sample; a swarm state also gets its Foxglove scene."""
         if topic == self.image_topic:
-            self._writer.add_message(self._foxglove_channel_id(topic, IMAGE_SCHEMA), log_time_ns, payload, log_time_ns)
+            self._foxglove_channel(topic, IMAGE_SCHEMA).log(payload, log_time=log_time_ns)
             self.counts[topic] = self.counts.get(topic, 0) + 1
             self.written += 1
             return
-        kind = message_type(payload)
-        publish = message_stamp_ns(payload) or log_time_ns
-        self._writer.add_message(self._channel_id(topic, kind), log_time_ns, payload, publish)
+        typed = self._typed.get(topic)
+        if typed is not None and payload.startswith(typed[0]):
+            channel, kind = typed[1], typed[2]
+        else:
+            kind = message_type(payload)
+            channel = self._channel(topic, kind)
+            if kind is not None and payload.startswith(prefix := b'{"type":"%s"' % kind.encode()):
+                self._typed[topic] = (prefix, channel, kind)
+        channel.log(payload, log_time=log_time_ns)
         self.counts[topic] = self.counts.get(topic, 0) + 1
         self.written += 1
         if kind == "shoal.FishObservation":
-            found = _NEIGHBOURS.search(payload)
-            if found is not None:
-                self._scenes.on_observation(int(found.group(1)), [int(found.group(2)), int(found.group(3))])
+            self._observations[topic] = payload
         elif kind == "shoal.HubStatus":
             self._last_status = payload
         elif kind == "shoal.SwarmState":
             last = self._last_scene_ns
             if last is None or log_time_ns - last >= self._scene_period_ns or log_time_ns < last:
-                self._write_scene(payload, log_time_ns, publish)
+                self._write_scene(payload, log_time_ns)
 
-    def _write_scene(self, payload: bytes, log_time_ns: int, publish_ns: int) -> None:
+    def _write_scene(self, payload: bytes, log_time_ns: int) -> None:
+        for observation in self._observations.values():
+            found = _NEIGHBOURS.search(observation)
+            if found is not None:
+                self._scenes.on_observation(int(found.group(1)), [int(found.group(2)), int(found.group(3))])
+        self._observations.clear()
         try:
             drawn = self._scenes.messages(json.loads(payload))
         except Exception:  # noqa: BLE001 - the state is not schema-checked here: any malformed one is recorded raw
             return  # and just gets no drawing
         self._last_scene_ns = log_time_ns
         for topic, data in drawn:
-            self._writer.add_message(self._foxglove_channel_id(topic), log_time_ns, data, publish_ns)
+            self._foxglove_channel(topic).log(data, log_time=log_time_ns)
             self.counts[topic] = self.counts.get(topic, 0) + 1
             self.drawn += 1
 
@@ -279,7 +248,6 @@ class Recorder:
             n += self.take(subscriber)
         if time.monotonic() - self._last_flush >= self.flush_s:
             self._writer.flush()
-            pack_chunk_indexes(self._writer)
             self._last_flush = time.monotonic()
         return n
 
@@ -290,11 +258,10 @@ class Recorder:
         if self._last_status is not None:
             try:
                 status = json.loads(self._last_status)
-                self._writer.add_metadata(HUB_METADATA, {k: json.dumps(v) for k, v in status.items()})
+                self._writer.write_metadata(HUB_METADATA, {k: json.dumps(v) for k, v in status.items()})
             except ValueError:
                 pass
-        self._writer.finish()
-        self._stream.close()
+        self._writer.close()
         return {
             "messages": self.written + self.drawn,
             "received": self.written,

@@ -1,23 +1,21 @@
 """The recorder's counts add up, and it finishes its file and exits within its deadline after SIGTERM."""
 
-import io
 import json
 import signal
 import subprocess
 import threading
 import time
-import tracemalloc
 from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
-from mcap.writer import CompressionType, Writer
 from procs import SHOAL, free_endpoint, wait_until
 
-from replay.recorder import SHUTDOWN_S, PackedChunkIndex, Recorder, limit_malloc_arenas, pack_chunk_indexes
+from replay.recorder import SHUTDOWN_S, Recorder, limit_malloc_arenas
 from replay.recording import read_recording
 from replay.verify import verify
 from simhub.errors import ShoalError
+from simhub.wire.messages import MESSAGE_TYPES
 
 GOLDEN = Path(__file__).parent / "golden" / "lockstep_4fish_default.mcap"
 
@@ -83,34 +81,28 @@ def test_chunks_close_at_the_flush_interval_and_a_bad_one_is_a_one_line_error(tm
     assert limit_malloc_arenas()  # glibc here: the cap the recorder sets is accepted
 
 
-def test_packed_chunk_indexes_write_the_same_file_in_a_fifth_of_the_memory():
-    """The recorder packs each closed chunk's index; the file is byte for byte the one mcap writes unpacked."""
-
-    def write(pack: bool) -> tuple[bytes, int, Writer]:
-        out = io.BytesIO()
-        writer = Writer(out, compression=CompressionType.ZSTD)
-        writer.start("shoal", "test")
-        schema = writer.register_schema("s", "jsonschema", b"{}")
-        channels = [writer.register_channel(f"/t{i}", "json", schema) for i in range(33)]
-        tracemalloc.start()
-        for chunk in range(200):
-            for c in channels:
-                writer.add_message(c, chunk * 100 + c, b'{"step": %d}' % chunk, chunk * 100 + c)
-            writer.flush()
-            if pack:
-                pack_chunk_indexes(writer)
-        held = tracemalloc.get_traced_memory()[0]
-        tracemalloc.stop()
-        writer.finish()
-        return out.getvalue(), held, writer
-
-    plain, plain_bytes, _ = write(False)
-    packed, packed_bytes, writer = write(True)
-    assert packed == plain
-    assert all(isinstance(i, PackedChunkIndex) for i in writer._Writer__chunk_indices)
-    assert packed_bytes < plain_bytes / 2  # the file buffer is in both: the indexes alone shrink ~5x
-    summary = make_reader(io.BytesIO(packed)).get_summary()
-    assert len(summary.chunk_indexes) == 200 and summary.statistics.message_count == 200 * 33
+def test_every_message_comes_back_byte_for_byte_and_one_of_no_known_type_gets_the_unchecked_schema(tmp_path):
+    """The SDK's writer keeps each message's bytes, key and log time, in order; publish_time is the log time."""
+    path = tmp_path / "round.mcap"
+    recorder = Recorder(path, scene_hz=0)
+    fed = [(e.topic, e.data, e.log_time_ns) for e in read_recording(GOLDEN).entries if e.schema.startswith("shoal.")]
+    bad = ("shoal/fish/0/action", b'{"type":"shoal.NoSuchThing","x":1}', fed[10][2])
+    fed.insert(11, bad)
+    for topic, data, log_time_ns in fed:
+        recorder.write(topic, data, log_time_ns)
+    recorder.finish()
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        assert reader.get_header().profile == "shoal"
+        summary = reader.get_summary()
+        got = [(c.topic, bytes(m.data), m.log_time, m.publish_time, s.name if s else None)
+               for s, c, m in reader.iter_messages(log_time_order=False) if not c.topic.startswith("/")]  # fmt: skip
+    assert [(t, d, lt) for t, d, lt, _, _ in got] == fed
+    assert all(pt == lt for _, _, lt, pt, _ in got)
+    assert got[11][4] == "shoal.Unchecked" and {g[4] for g in got[:11]} <= set(MESSAGE_TYPES)
+    unchecked = [s for s in summary.schemas.values() if s.name == "shoal.Unchecked"]
+    assert len(unchecked) == 1 and unchecked[0].data == b"{}"
+    assert len(summary.chunk_indexes) >= 1 and summary.statistics.message_count == len(got) + recorder.drawn
 
 
 @pytest.mark.parametrize("where", ["router", "process"])

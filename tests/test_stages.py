@@ -142,10 +142,11 @@ def test_c2vdns_defaults_are_the_recipe_two_members_each_taught_after():
     assert (recipe.members, recipe.teach_plan, recipe.time_budget_s) == (2, (6144, 6144), 3150.0)
     assert [member_settings(recipe, k).teach_episodes for k in (0, 1)] == [6144, 6144]
     member_budget = 3150.0 * 0.95  # the merge's reserve kept
-    assert member_settings(recipe, 1).stage_budgets_s() == pytest.approx(  # by decisions: 24,000 / 4 and 6,144 / 2
-        (member_budget * 6 / 9.072, member_budget * 3.072 / 9.072)
+    assert member_settings(recipe, 1).stage_budgets_s() == pytest.approx(  # by decisions: 24,000 / 4 and 6,144 / 4
+        (member_budget * 24_000 / 30_144, member_budget * 6_144 / 30_144)
     )
-    assert teach_settings(member_settings(recipe, 1), __import__("pathlib").Path("/x")).action_repeat == 2
+    assert recipe.teach_action_repeat is None  # the taught stage holds the run's own 4 steps
+    assert teach_settings(member_settings(recipe, 1), __import__("pathlib").Path("/x")).action_repeat == 4
     three, _ = apply_overrides(recipe, {"ensemble": 3})
     assert three.teach_plan == (6144, 6144, 6144)  # the recipe's None follows the ensemble it is given
     shorter, _ = apply_overrides(recipe, {"episodes": 1000})

@@ -136,11 +136,13 @@ class TrainSettings:
     """The second stage's teacher_close_teaches: what those crowded agents are taught, 'action' or 'speed'."""
     teach_epsilon: float = 0.1
     """The second stage's epsilon_start (it decays to epsilon_end over a sixth of its episodes, as the first's)."""
-    teach_action_repeat: int | None = 2
+    teach_action_repeat: int | None = None
     """The second stage's action_repeat: steps each of its training decisions holds its action (None: the run's
-    own). The deployed policy decides every step; at 2 the taught stage learns values closer to that, and its 30-fish
-    near-collisions fell by 17-18% on two bases at no lost fish, for a higher err_t (docs/learning.md, "Near-collisions
-    and the control rate"); its decisions, and so its time, double."""
+    own, 4, the recipe's). At 2 the taught stage learns values closer to the deployed policy's every-step decisions:
+    its 30-fish near-collisions fell 17-18% on two bases, but end to end (seeds 9 and 10) its err_t rose above the
+    classical controller's in more cases (7 and 8 of 12 means at or below it on the selection seeds, against 10 and
+    11 at 4), so the recipe keeps 4 (docs/learning.md, "Near-collisions and the control rate"); its decisions, and
+    so its time, double."""
     ensemble_teach_episodes: tuple[int, ...] | None = None
     """Member k's teach_episodes, one per member (taught and untaught members merged into one file); empty: every
     member takes the run's own. None: the recipe's (`teach_plan`): every member of c2vdn's ensemble taught for
