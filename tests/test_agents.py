@@ -412,3 +412,52 @@ def test_a_checkpoints_optimiser_moments_load_but_the_runs_own_learning_rates_st
             saved = first.modules()[key].state_dict()["state"]
             assert saved and all(torch.equal(saved[i]["exp_avg"], s["exp_avg"])
                                  for i, s in module.state_dict()["state"].items())  # fmt: skip
+
+
+@pytest.mark.parametrize("name", ["c2vdn", "vdn", "dqn"])
+@pytest.mark.parametrize("n_agents", [3, 5])
+def test_the_update_takes_the_loss_and_gradients_of_one_pass_over_both_halves(name, n_agents):
+    """The chooser of the next action runs outside the graph: the same loss and gradients as the one online pass over
+    this and the next features that the update made before (backward then ran over both halves, twice the work)."""
+    import torch.nn.functional as F  # noqa: N812
+
+    from agents.learn.algorithms import algorithm_class
+    from agents.learn.common import Batch
+
+    rng = np.random.default_rng(3)
+    cls = algorithm_class(name)
+    algo = cls(3, N_FEATURES, cls.config_class(), seed=0)
+    batch = Batch(
+        torch.from_numpy(rng.normal(size=(1024, n_agents, N_FEATURES)).astype(np.float32)),
+        torch.from_numpy(rng.integers(0, 15, (1024, n_agents))),
+        torch.from_numpy(rng.normal(size=(1024, n_agents)).astype(np.float32)),
+        torch.from_numpy(rng.normal(size=(1024, n_agents, N_FEATURES)).astype(np.float32)),
+    )
+    cfg, n = algo.config, len(batch.features)
+    online_q = algo.q_values(algo.online, torch.cat([batch.features, batch.next_features]))  # the one pass
+    q_all, chooser = online_q[:n], online_q[n:].detach()
+    q = q_all.gather(-1, batch.actions[..., None]).squeeze(-1)
+    with torch.no_grad():
+        next_target = algo.q_values(algo.target, batch.next_features)
+        next_q = next_target.gather(-1, chooser.argmax(dim=-1, keepdim=True)).squeeze(-1)
+    reward = batch.rewards * cfg.reward_scale
+    if algo.team_reward:
+        q, next_q, reward = q.sum(-1), next_q.sum(-1), reward.sum(-1)
+    expected = F.huber_loss(q, reward + cfg.gamma**cfg.n_step * next_q, delta=cfg.huber_delta)
+    params = list(algo.online.parameters())
+    expected_grads = torch.autograd.grad(expected, params)
+    captured = {}
+    original_step = algo._step
+
+    def capture(optimiser, loss, parameters):
+        captured["loss"] = loss.detach().clone()
+        captured["grads"] = torch.autograd.grad(loss, params, retain_graph=True)
+        original_step(optimiser, loss, parameters)
+
+    algo._step = capture
+    algo.update(batch)
+    assert torch.equal(captured["loss"], expected.detach())
+    # Within float rounding (the weight gradients' sums may be blocked differently); at the recipe's batch of 1024
+    # they are bit for bit the same on the 2-core EPYC of docs/benchmarks.md.
+    pairs = zip(captured["grads"], expected_grads, strict=True)
+    assert all(torch.allclose(a, b, rtol=1e-5, atol=1e-7) for a, b in pairs)

@@ -83,18 +83,14 @@ class ValueBased(Algorithm):
 
     def update(self, batch: Batch) -> dict[str, float]:
         cfg = self.config
-        n = len(batch.features)
-        if cfg.double_q:  # one online pass over this and next features: the next half chooses the action
-            online_q = self.q_values(self.online, torch.cat([batch.features, batch.next_features]))
-            q_all, chooser = online_q[:n], online_q[n:].detach()
-        else:
-            q_all = self.q_values(self.online, batch.features)
+        q_all = self.q_values(self.online, batch.features)
         q = q_all.gather(-1, batch.actions[..., None]).squeeze(-1)
         teacher = self._teacher_loss(q_all, batch) if cfg.teacher_weight > 0 else None
+        # Double Q: the online networks choose the next action outside the graph, so backward runs over this batch
+        # alone (it ran over both halves when one pass took them; the gradients are the same, bit for bit).
         with torch.no_grad():
             next_target = self.q_values(self.target, batch.next_features)
-            if not cfg.double_q:
-                chooser = next_target
+            chooser = self.q_values(self.online, batch.next_features) if cfg.double_q else next_target
             next_q = next_target.gather(-1, chooser.argmax(dim=-1, keepdim=True)).squeeze(-1)
             reward = batch.rewards * cfg.reward_scale
         if self.team_reward:
