@@ -141,7 +141,7 @@ class TrainSettings:
     own, 4, the recipe's). At 2 the taught stage learns values closer to the deployed policy's every-step decisions:
     its 30-fish near-collisions fell 17-18% on two bases, but end to end (seeds 9 and 10) its err_t rose above the
     classical controller's in more cases (7 and 8 of 12 means at or below it on the selection seeds, against 11 and
-    11 at 4), so the recipe keeps 4 (docs/learning.md, "Near-collisions and the control rate"); its decisions, and
+    10 at 4), so the recipe keeps 4 (docs/learning.md, "Near-collisions and the control rate"); its decisions, and
     so its time, double."""
     ensemble_teach_episodes: tuple[int, ...] | None = None
     """Member k's teach_episodes, one per member (taught and untaught members merged into one file); empty: every
