@@ -2,10 +2,10 @@
 
 log_time is when a sample reached the router (its Zenoh timestamp, ns since the Unix epoch; the
 recorder's clock on arrival for a sample without one and for liveliness changes); publish_time is the same (the
-message's own `stamp` is in its JSON). The file is written by the Foxglove SDK's MCAP writer (Rust; about 2 us a
-message where mcap's pure-Python Writer took 11-19). Chunks are zstd-compressed and closed at least every `flush_s`
-seconds, so a recorder killed mid-run loses at most about that much (`shoal replay
-recover` keeps the rest). Beside the raw channels, swarm states are also drawn, at most `scene_hz`
+message's own `stamp` is in its JSON). The file is written by the Foxglove SDK's MCAP writer (Rust: 3.2-3.9 us CPU a
+message where mcap's pure-Python Writer took 7.4-9.2, `benchmarks/bench_recorder.py`'s writing side). Chunks are
+zstd-compressed and closed at least every `flush_s` seconds, so a recorder killed mid-run loses at most about that
+much (`shoal replay recover` keeps the rest). Beside the raw channels, swarm states are also drawn, at most `scene_hz`
 per second of log time (SCENE_HZ, what a display shows; 0: every state), as a
 `foxglove.SceneUpdate` on `/foxglove/scene` with the `world` -> `pool` `foxglove.FrameTransform`
 on `/tf` (replay.foxglove): those two channels carry the Foxglove SDK's protobuf schemas and
