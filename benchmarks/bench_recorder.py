@@ -65,9 +65,9 @@ from bench_floor import (
 ROOT = Path(__file__).resolve().parents[1]
 FISH = 10
 CYCLE_STEPS = 10
+"""Distinct steps of payloads the publishers cycle through (each step's values, step and stamp differ)."""
 WRITING_REPEATS = 20
 """The writing side is fed the golden recording's messages this many times over (about 18,000)."""
-"""Distinct steps of payloads the publishers cycle through (each step's values, step and stamp differ)."""
 MATCH_TIMEOUT_S = 30.0
 IDLE_WINDOW_S = 0.05
 IDLE_CPU_FRACTION = 0.10
@@ -477,18 +477,12 @@ def golden_messages(repeats: int = WRITING_REPEATS) -> list[tuple[str, bytes, in
     return [(topic, data, t + k * span) for k in range(repeats) for topic, data, t in once]
 
 
-def _schema_bytes(kind: str) -> bytes:
-    from simhub.wire.messages import MESSAGE_TYPES
-
-    return json.dumps(MESSAGE_TYPES[kind].json_schema()).encode()
-
-
 def write_mcap_python(messages: list[tuple[str, bytes, int]], path: Path) -> None:
     """mcap's pure-Python Writer (the recorder's until 2026-12-24 night): one JSON channel per key with its type's
     schema, zstd chunks of the recorder's size."""
     from mcap.writer import CompressionType, Writer
 
-    from replay.recorder import CHUNK_BYTES, message_type
+    from replay.recorder import CHUNK_BYTES, message_schema, message_type
 
     with open(path, "wb") as stream:
         writer = Writer(stream, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
@@ -500,7 +494,7 @@ def write_mcap_python(messages: list[tuple[str, bytes, int]], path: Path) -> Non
             if channel is None:
                 kind = message_type(payload)
                 if kind not in schemas:
-                    schemas[kind] = writer.register_schema(kind, "jsonschema", _schema_bytes(kind))
+                    schemas[kind] = writer.register_schema(kind, "jsonschema", message_schema(kind).data)
                 channel = channels[topic] = writer.register_channel(topic, "json", schemas[kind])
             writer.add_message(channel, log_time_ns, payload, log_time_ns)
         writer.finish()
@@ -509,20 +503,16 @@ def write_mcap_python(messages: list[tuple[str, bytes, int]], path: Path) -> Non
 def write_sdk(messages: list[tuple[str, bytes, int]], path: Path) -> None:
     """The Foxglove SDK's MCAP writer, as the recorder opens it, the same channels and messages."""
     import foxglove
-    from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
-    from replay.recorder import CHUNK_BYTES, message_type
+    from replay.recorder import message_schema, message_type, open_writer
 
     context = foxglove.Context()
-    options = MCAPWriteOptions(profile="shoal", chunk_size=CHUNK_BYTES, compression=MCAPCompression.Zstd,
-                               compression_threads=0)  # fmt: skip
-    writer = foxglove.open_mcap(path, context=context, writer_options=options)
+    writer = open_writer(path, context)
     channels: dict[str, foxglove.Channel] = {}
     for topic, payload, log_time_ns in messages:
         channel = channels.get(topic)
         if channel is None:
-            kind = message_type(payload)
-            schema = foxglove.Schema(name=kind, encoding="jsonschema", data=_schema_bytes(kind))
+            schema = message_schema(message_type(payload))
             channel = channels[topic] = foxglove.Channel(topic, message_encoding="json", schema=schema,
                                                          context=context)  # fmt: skip
         channel.log(payload, log_time=log_time_ns)

@@ -103,6 +103,22 @@ def message_type(payload: bytes) -> str | None:
     return kind if isinstance(kind, str) else None
 
 
+def message_schema(kind: str | None) -> foxglove.Schema:
+    """The JSON Schema a channel of messages of type `kind` carries; UNCHECKED_SCHEMA for no known type."""
+    if kind not in MESSAGE_TYPES:
+        return UNCHECKED_SCHEMA
+    data = json.dumps(MESSAGE_TYPES[kind].json_schema()).encode()
+    return foxglove.Schema(name=kind, encoding="jsonschema", data=data)
+
+
+def open_writer(path: Path, context: foxglove.Context):
+    """The Foxglove SDK's MCAP writer at `path` for `context`'s channels: the shoal profile, zstd chunks of CHUNK_BYTES,
+    no compression threads beside the swarm's."""
+    options = MCAPWriteOptions(profile=PROFILE, chunk_size=CHUNK_BYTES, compression=MCAPCompression.Zstd,
+                               compression_threads=0)  # fmt: skip
+    return foxglove.open_mcap(path, context=context, writer_options=options)
+
+
 class Recorder:
     """Writes samples handed over by Zenoh callbacks to one MCAP file."""
 
@@ -141,9 +157,7 @@ class Recorder:
         self._last_status: bytes | None = None
         self._context = foxglove.Context()
         """This file's own: its channels reach no other sink (a server, another recorder in the process)."""
-        options = MCAPWriteOptions(profile=PROFILE, chunk_size=CHUNK_BYTES, compression=MCAPCompression.Zstd,
-                                   compression_threads=0)  # fmt: skip  # no helper threads beside the swarm's
-        self._writer = foxglove.open_mcap(self.path, context=self._context, writer_options=options)
+        self._writer = open_writer(self.path, self._context)
         self._writer.write_metadata(RUN_METADATA, {"started": f"{time.time():.6f}", **self.meta})
         self._last_flush = time.monotonic()
 
@@ -174,12 +188,8 @@ class Recorder:
         key = (topic, kind if kind in MESSAGE_TYPES else None)
         channel = self._channels.get(key)
         if channel is None:
-            if key[1] is None:
-                schema = UNCHECKED_SCHEMA
-            else:
-                schema = foxglove.Schema(name=kind, encoding="jsonschema",
-                                         data=json.dumps(MESSAGE_TYPES[kind].json_schema()).encode())  # fmt: skip
-            channel = foxglove.Channel(topic, message_encoding="json", schema=schema, context=self._context)
+            channel = foxglove.Channel(topic, message_encoding="json", schema=message_schema(key[1]),
+                                       context=self._context)  # fmt: skip
             self._channels[key] = channel
         return channel
 
