@@ -12,6 +12,7 @@ torch = pytest.importorskip("torch", reason="the learning tests need torch (the 
 from agents.learn.ensemble import (  # noqa: E402
     CROWD_SCREEN_SEED_OFFSET,
     SCREEN_SEED_OFFSET,
+    _screen_in_parallel,
     crowd_screen,
     lost_screen,
     member_settings,
@@ -139,18 +140,18 @@ def test_a_taught_stage_needs_a_value_based_algorithm():
 
 def test_c2vdns_defaults_are_the_recipe_two_members_each_taught_after():
     recipe = TrainSettings()
-    assert (recipe.members, recipe.teach_plan, recipe.time_budget_s) == (2, (6144, 6144), 3150.0)
-    assert [member_settings(recipe, k).teach_episodes for k in (0, 1)] == [6144, 6144]
+    assert (recipe.members, recipe.teach_plan, recipe.time_budget_s) == (2, (4608, 4608), 3150.0)
+    assert [member_settings(recipe, k).teach_episodes for k in (0, 1)] == [4608, 4608]
     member_budget = 3150.0 * 0.95  # the merge's reserve kept
-    assert member_settings(recipe, 1).stage_budgets_s() == pytest.approx(  # by decisions: 24,000 / 4 and 6,144 / 4
-        (member_budget * 24_000 / 30_144, member_budget * 6_144 / 30_144)
+    assert member_settings(recipe, 1).stage_budgets_s() == pytest.approx(  # by decisions: 16,896 / 4 and 4,608 / 4
+        (member_budget * 16_896 / 21_504, member_budget * 4_608 / 21_504)
     )
     assert recipe.teach_action_repeat is None  # the taught stage holds the run's own 4 steps
     assert teach_settings(member_settings(recipe, 1), __import__("pathlib").Path("/x")).action_repeat == 4
     three, _ = apply_overrides(recipe, {"ensemble": 3})
-    assert three.teach_plan == (6144, 6144, 6144)  # the recipe's None follows the ensemble it is given
+    assert three.teach_plan == (4608, 4608, 4608)  # the recipe's None follows the ensemble it is given
     shorter, _ = apply_overrides(recipe, {"episodes": 1000})
-    assert shorter.teach_plan == (256, 256)
+    assert shorter.teach_plan == (273, 273)
     assert apply_overrides(recipe, {"ensemble_teach_episodes": []})[0].teach_plan == (0, 0)
     assert apply_overrides(recipe, {"ensemble_teach_episodes": [0, 6144]})[0].teach_plan == (0, 6144)  # 2026-12-22's
     for one in (TrainSettings(algo="dqn"), TrainSettings(init_from="mixed"), TrainSettings(stream_rule="mod"),
@@ -186,9 +187,11 @@ def test_the_screened_merge_keeps_the_candidates_without_a_lost_fish_or_else_the
 
 def test_the_lost_fish_screen_counts_the_episode_that_lost_a_fish():
     old = Path(__file__).resolve().parents[1] / "docs/runtime/default-8000ep-2026-12-13.npz"
+    default = Path(__file__).resolve().parents[1] / "agents/policies/default.npz"
     at = TrainSettings(select_seed=10002 - SCREEN_SEED_OFFSET, screen_episodes=1)  # tests/test_lost_fish.py's case
     assert lost_screen(old, at) == 1
-    assert lost_screen(Path(__file__).resolve().parents[1] / "agents/policies/default.npz", at) == 0
+    # the ensemble screens its candidates one a process (a core each): the counts of this process
+    assert _screen_in_parallel(lost_screen, [old, default], at) == {old: 1, default: 0}
     assert lost_screen(old, TrainSettings(screen_episodes=0)) == 0  # no screen: nothing run, every candidate passes
 
 

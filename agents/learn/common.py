@@ -53,8 +53,8 @@ class BaseConfig:
     epsilon_end: float = 0.05
     """Exploration rate after the decay."""
     epsilon_decay_fraction: float = 1 / 6
-    """Fraction of the episode budget (TrainSettings.episodes) over which exploration decays linearly (4000 of
-    the recipe's 24000 episodes)."""
+    """Fraction of the episode budget (TrainSettings.episodes) over which exploration decays linearly (2,816 of
+    the recipe's 16,896 episodes)."""
 
 
 class EnsembleLinear(nn.Module):
@@ -93,7 +93,7 @@ class EnsembleMLP(nn.Module):
         for k, layer in enumerate(self.layers):
             h = layer(h)
             if k < len(self.layers) - 1:
-                h = torch.relu(h)
+                h = h.relu_()  # in place on the layer's fresh output: the same values, one tensor fewer
         return h.mean(dim=0).reshape(b, n, -1) if every_stream else h.transpose(0, 1)
 
     def export(self) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -110,7 +110,11 @@ class EnsembleMLP(nn.Module):
 def mlp(n_in: int, hidden: int, n_out: int) -> nn.Sequential:
     """A shared MLP: in -> hidden -> hidden -> out, ReLU between."""
     return nn.Sequential(
-        nn.Linear(n_in, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, n_out)
+        nn.Linear(n_in, hidden),
+        nn.ReLU(inplace=True),
+        nn.Linear(hidden, hidden),
+        nn.ReLU(inplace=True),
+        nn.Linear(hidden, n_out),
     )
 
 

@@ -196,7 +196,7 @@ def _merge_candidates(settings: TrainSettings, out: Path, results: list) -> tupl
     if not (settings.merge_first_stages and firsts):
         return taught, {}
     candidates = [*taught, *firsts]
-    lost = {p: lost_screen(p, settings) for p in candidates}
+    lost = _screen_in_parallel(lost_screen, candidates, settings)
     screen = {"episodes": settings.screen_episodes, "seed": settings.select_seed + SCREEN_SEED_OFFSET,
               "case": f"{SCREEN_FISH} fish, R_C {SCREEN_RADIUS_CM:g}, {SCREEN_STEPS} steps",
               "lost": {str(p.relative_to(out)): n for p, n in lost.items()}}  # fmt: skip
@@ -205,8 +205,9 @@ def _merge_candidates(settings: TrainSettings, out: Path, results: list) -> tupl
     if settings.crowd_screen_episodes and crowd_candidates:
         from agents.classical import ClassicalController
 
-        near_collisions = {p: crowd_screen(p, settings) for p in crowd_candidates}
-        classical = crowd_screen(ClassicalController(), settings)
+        counts = _screen_in_parallel(crowd_screen, [ClassicalController(), *crowd_candidates], settings)
+        classical = counts.pop(next(iter(counts)))
+        near_collisions = counts
         counts = {"classical": classical, **{str(p.relative_to(out)): n for p, n in near_collisions.items()}}
         screen["crowd"] = {"episodes": settings.crowd_screen_episodes,
                            "seed": settings.select_seed + CROWD_SCREEN_SEED_OFFSET,
@@ -215,6 +216,16 @@ def _merge_candidates(settings: TrainSettings, out: Path, results: list) -> tupl
     merged = screened_merge(taught, firsts, lost, near_collisions, classical)
     screen["merged"] = [str(p.relative_to(out)) for p in merged]
     return merged, screen
+
+
+def _screen_in_parallel(screen, policies: list, settings: TrainSettings) -> dict:
+    """{policy: screen(policy, settings)}, one policy a core at a time (the counts are those of one process)."""
+    workers = max(1, min(len(policies), os.cpu_count() or 1))
+    if workers == 1:
+        return {p: screen(p, settings) for p in policies}
+    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        counts = list(pool.map(screen, policies, [settings] * len(policies)))
+    return dict(zip(policies, counts, strict=True))
 
 
 def _recorded(settings: TrainSettings) -> dict:

@@ -19,8 +19,9 @@ MIXED_FISH = 5
 RECIPE_ENSEMBLE = 2
 """C2VDN's recipe trains this many members side by side, merged into one policy file (docs/learning.md, "One
 command"; since 2026-12-24 each taught in a second stage, the merge screened for lost fish)."""
-TEACH_FRACTION = 0.256
-"""Each member of the recipe's ensemble trains this fraction of `episodes` more in its taught stage (6,144)."""
+TEACH_FRACTION = 0.2727
+"""Each member of the recipe's ensemble trains this fraction of `episodes` more in its taught stage (4,608 of the
+recipe's 16,896: three of its evaluations)."""
 WHOLE_TEAM_ALGORITHMS = ("maddpg",)
 """Algorithms with a network over all n_fish at once (MADDPG's centralised critic): no mixed rounds."""
 VALUE_BASED_ALGORITHMS = ("c2vdn", "vdn", "dqn")
@@ -40,13 +41,14 @@ class TrainSettings:
     another count than the streams runs every fish through every stream, averaged (the 'mean' stream rule).
     0: every episode has n_fish fish. None: MIXED_FISH for the algorithms whose networks see one fish at a time,
     0 for maddpg (its critic sees exactly n_fish)."""
-    episodes: int = 24_000
-    """Training episodes of 300 steps, 64 at a time (the paper: 1500; exploration decays over the first sixth)."""
+    episodes: int = 16_896
+    """Training episodes of 300 steps, 64 at a time (the paper: 1500; exploration decays over the first sixth); the
+    recipe's 264 rounds end on its eleventh evaluation."""
     time_budget_s: float = 3150.0
     """A cap, checked after each round (so at least one runs): stop after this much wall time, evaluations included,
-    if the episodes are not done (0: none). C2VDN's recipe (two members side by side, one taught after) needs about
-    this on a 2-core host of 2026-12-22 (docs/learning.md, "One command"); a faster host finishes the episodes
-    first."""
+    if the episodes are not done (0: none). C2VDN's recipe (two members side by side, each taught after) took 13
+    minutes on the 2-core host of 2026-12-24 (docs/learning.md, "A recipe in 15 minutes"); the cap is for slower
+    hours of a shared host (the longer recipe of 2026-12-22 needed about this)."""
     seed: int = 0
     """Seed of the pool, the networks and exploration."""
     n_envs: int = 64
