@@ -203,7 +203,12 @@ def test_the_near_collision_screen_counts_what_the_protocol_counts():
     seed = at.select_seed + CROWD_SCREEN_SEED_OFFSET
     first_stage = Path(__file__).resolve().parents[1] / "docs/runtime/default-mixed-2026-12-15.npz"
     protocol = evaluate(load_policy(str(first_stage)), "", [30], 90.0, 2, seed, 1500)[1]["collisions"]
-    assert crowd_screen(first_stage, at) == protocol > 0
+    from agents.classical import ClassicalController
+
+    # as the ensemble runs it: one policy a process, the classical controller among them
+    counts = _screen_in_parallel(crowd_screen, [ClassicalController(), first_stage], at)
+    assert counts[first_stage] == protocol > 0
+    assert counts[ClassicalController()] == crowd_screen(ClassicalController(), at)  # the same as in this process
     assert crowd_screen(first_stage, TrainSettings(crowd_screen_episodes=0)) == 0
 
 

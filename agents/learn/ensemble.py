@@ -205,9 +205,9 @@ def _merge_candidates(settings: TrainSettings, out: Path, results: list) -> tupl
     if settings.crowd_screen_episodes and crowd_candidates:
         from agents.classical import ClassicalController
 
-        counts = _screen_in_parallel(crowd_screen, [ClassicalController(), *crowd_candidates], settings)
-        classical = counts.pop(next(iter(counts)))
-        near_collisions = counts
+        reference = ClassicalController()
+        near_collisions = _screen_in_parallel(crowd_screen, [reference, *crowd_candidates], settings)
+        classical = near_collisions.pop(reference)
         counts = {"classical": classical, **{str(p.relative_to(out)): n for p, n in near_collisions.items()}}
         screen["crowd"] = {"episodes": settings.crowd_screen_episodes,
                            "seed": settings.select_seed + CROWD_SCREEN_SEED_OFFSET,
