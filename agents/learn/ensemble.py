@@ -139,9 +139,7 @@ def train_ensemble(
     out.mkdir(parents=True, exist_ok=True)
     recorded.write_text(json.dumps(_recorded(settings), indent=2))
     start = time.perf_counter()
-    workers = max(1, min(settings.members, os.cpu_count() or 1))
-    context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+    with _core_pool(settings.members) as pool:
         futures = [
             pool.submit(
                 _train_member,
@@ -218,12 +216,21 @@ def _merge_candidates(settings: TrainSettings, out: Path, results: list) -> tupl
     return merged, screen
 
 
+def _cores_for(jobs: int) -> int:
+    """Processes to run `jobs` side by side: one a core, at most one a job."""
+    return max(1, min(jobs, os.cpu_count() or 1))
+
+
+def _core_pool(jobs: int) -> ProcessPoolExecutor:
+    """A pool of fresh (spawned) processes for `jobs`, one a core."""
+    return ProcessPoolExecutor(max_workers=_cores_for(jobs), mp_context=multiprocessing.get_context("spawn"))
+
+
 def _screen_in_parallel(screen, policies: list, settings: TrainSettings) -> dict:
     """{policy: screen(policy, settings)}, one policy a core at a time (the counts are those of one process)."""
-    workers = max(1, min(len(policies), os.cpu_count() or 1))
-    if workers == 1:
+    if _cores_for(len(policies)) == 1:
         return {p: screen(p, settings) for p in policies}
-    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+    with _core_pool(len(policies)) as pool:
         counts = list(pool.map(screen, policies, [settings] * len(policies)))
     return dict(zip(policies, counts, strict=True))
 
