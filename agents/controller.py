@@ -16,7 +16,7 @@ import numpy as np
 
 from simhub.errors import ShoalError
 from simhub.observation import OBS_LAYOUT_VERSION
-from simhub.wire.cpg import SAFE_STOP, cpg_parameters
+from simhub.wire.cpg import CPG_OF_ACTION, SAFE_STOP
 from simhub.wire.keys import Keys
 from simhub.wire.messages import FishAction, FishObservation
 from simhub.wire.schema import MessageError
@@ -59,11 +59,11 @@ class FishController:
             obs = np.asarray(msg.values, dtype=np.float64)[None, :]
             ids = {"fish_ids": [self.fish_id]} if self.policy.takes_fish_ids else {}  # a learned policy's stream
             action = int(self.policy.act(obs, **ids)[0])
-        return FishAction(self.fish_id, msg.step, time.time(), action, cpg_parameters(action), "policy")
+        return FishAction(self.fish_id, msg.step, time.time(), action, CPG_OF_ACTION[action], "policy")
 
     def safe_action(self) -> FishAction:
         """The watchdog's safe stop (CPG amplitude 0), answering the last step seen."""
-        return FishAction(self.fish_id, self.last_step, time.time(), SAFE_STOP, cpg_parameters(SAFE_STOP), "watchdog")
+        return FishAction(self.fish_id, self.last_step, time.time(), SAFE_STOP, CPG_OF_ACTION[SAFE_STOP], "watchdog")
 
 
 def fish_id_in_use(session, keys: Keys, fish_id: int, timeout_s: float = ID_CHECK_S) -> bool:

@@ -13,7 +13,7 @@ Heads: 'q' (streams give Q), 'dueling' (Q = V + A - mean(A), C2VDN), 'actor' (st
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import ClassVar
@@ -109,14 +109,55 @@ def _fused_mean_streams(streams: list[tuple[np.ndarray, np.ndarray]]) -> list[tu
     return [*fused, (np.concatenate(list(w), axis=0), b.sum(axis=0)[None, :])]
 
 
-def _vecmat(h: np.ndarray, w: np.ndarray) -> np.ndarray:
+def _vecmat(h: np.ndarray, w: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """(..., S, out) = h (..., S, in) times w (S, in, out), stream by stream: the gemv calls of
     `np.matmul(h[..., None, :], w)` (the same bits, measured), through numpy's vecmat where it has one."""
-    return np.vecmat(h, w) if _HAS_VECMAT else np.matmul(h[..., None, :], w)[..., 0, :]
+    if _HAS_VECMAT:
+        return np.vecmat(h, w, out=out)
+    product = np.matmul(h[..., None, :], w)[..., 0, :]
+    if out is None:
+        return product
+    out[...] = product
+    return out
 
 
 _HAS_VECMAT = hasattr(np, "vecmat")  # numpy >= 2.2
 
+
+def _one_fish_network(fused: list[tuple[np.ndarray, np.ndarray]], n_streams: int) -> Callable[[np.ndarray], int]:
+    """`_fused_greedy` for one fish's (1, 13) features, into buffers made once: the same matmuls on the same shapes
+    (so the same bits), every bias, ReLU and product written in place, no reshape per call.
+
+    A fish process acts on one observation at a time with cold caches, where each numpy call, each new array and
+    each attribute looked up costs time (docs/benchmarks.md, *Hot paths*): the returned function holds all it needs
+    in its closure. One caller at a time: the buffers are shared."""
+    (w_first, b_first), *hidden, (w_last, b_last) = fused
+    h_first = np.empty((1, w_first.shape[1]))
+    outs = [np.empty((1, n_streams, w.shape[-1])) for w, _ in hidden]
+    ins = [h_first.reshape(1, n_streams, -1), *outs][: len(hidden)]
+    layers = tuple((w, b, h_in, h) for (w, b), h_in, h in zip(hidden, ins, outs, strict=True))
+    last_in = (outs[-1] if hidden else h_first).reshape(1, -1)
+    q = np.empty((1, w_last.shape[1]))
+    matmul, maximum, add, vecmat = np.matmul, np.maximum, np.add, _vecmat
+
+    def greedy(x: np.ndarray) -> int:
+        """The greedy action of one fish's (1, 13) float32 features (matmul casts them to float64 exactly)."""
+        matmul(x, w_first, out=h_first)
+        add(h_first, b_first, out=h_first)
+        for w, b, h_in, h in layers:
+            maximum(h_in, 0.0, out=h_in)
+            vecmat(h_in, w, out=h)
+            add(h, b, out=h)
+        maximum(last_in, 0.0, out=last_in)
+        matmul(last_in, w_last, out=q)
+        add(q, b_last, out=q)
+        return int(q.argmax())
+
+    greedy.q = q  # type: ignore[attr-defined]  # the last call's Q values (tests compare their bits)
+    return greedy
+
+
+N_OBS = len(OBS_FIELDS)
 
 FUSED_MAX_FISH = 16
 """`act` on at most this many fish (a fish process asks for one) runs `_fused_mean_streams` for the 'mean'
@@ -147,6 +188,9 @@ class NumpyPolicy:
         """'mod': fish i uses stream i mod n_streams; 'mean': every fish averages all streams (ids do not matter)."""
         self._merged: list[tuple[np.ndarray, np.ndarray]] | None = None
         self._fused = _fused_mean_streams(weights.streams) if self.stream_rule == "mean" else None
+        fuses_one = self._fused is not None and self.obs_filter is None
+        self._one_fish = _one_fish_network(self._fused, weights.n_streams) if fuses_one else None
+        """`act_one`'s network with its buffers ('mean' rule, no on-board filter), else None: through `act`."""
 
     @property
     def algorithm(self) -> str:
@@ -231,11 +275,12 @@ class NumpyPolicy:
         """One fish's greedy action from its 11 observation values, as a fish process asks for it: the action `act`
         gives on [values], with its features from `features_one` (no numpy until the network) when the policy has
         no on-board filter and fuses its streams ('mean'), else through `act`."""
-        if len(values) != len(OBS_FIELDS):
-            raise ShoalError(f"an observation has {len(OBS_FIELDS)} values, got {len(values)}")
-        if self._fused is None or self.obs_filter is not None:
-            return int(self.act(np.asarray(values, dtype=np.float64)[None, :], fish_ids=[fish_id])[0])
-        return int(self._fused_greedy(features_one(values))[0])
+        one_fish = self._one_fish
+        if one_fish is not None and len(values) == N_OBS:
+            return one_fish(features_one(values))
+        if len(values) != N_OBS:
+            raise ShoalError(f"an observation has {N_OBS} values, got {len(values)}")
+        return int(self.act(np.asarray(values, dtype=np.float64)[None, :], fish_ids=[fish_id])[0])
 
     def _fused_greedy(self, x: np.ndarray) -> np.ndarray:
         """(..., N) greedy actions of features (..., N, 13) through `_fused_mean_streams`' network."""

@@ -8,6 +8,7 @@ import pytest
 
 from agents import load_policy
 from agents.features import N_FEATURES, features, features_one
+from agents.policy_file import _one_fish_network
 from simhub import Formation, ModelConfig, Pool, TaskConfig
 from simhub.errors import ShoalError
 from simhub.observation import FormationObserver, nearest_neighbours, observe, pairwise_distances, reward
@@ -155,6 +156,20 @@ def test_one_fishs_greedy_action_is_the_argmax_of_the_mean_of_its_streams():
         groups = np.concatenate([POLICY.act(obs[g : g + n]) for g in range(0, 100 * n, n)])
         assert np.array_equal(groups, streams[: 100 * n].argmax(-1))
     assert np.array_equal(POLICY.act(obs.reshape(-1, 3, 11)).reshape(-1), streams.argmax(-1))  # a batch beyond it
+
+
+def test_a_fish_process_network_in_its_own_buffers_gives_the_fused_networks_bits():
+    obs = _observations(2000, seed=11)
+    (w, b), *hidden, (w_last, b_last) = POLICY._fused
+    one_fish = _one_fish_network(POLICY._fused, POLICY.weights.n_streams)
+    for row in obs.tolist():
+        x = features_one(row)
+        h = (x @ w + b).reshape(1, POLICY.weights.n_streams, -1)  # fresh arrays, as `_fused_greedy` makes them
+        for wh, bh in hidden:
+            h = np.vecmat(np.maximum(h, 0.0), wh) + bh
+        q = np.maximum(h, 0.0).reshape(1, -1) @ w_last + b_last
+        assert one_fish(x) == int(q.argmax())
+        assert np.array_equal(one_fish.q, q)  # the same bits, not only the same argmax
 
 
 def test_the_mean_of_streams_is_each_streams_network_averaged():

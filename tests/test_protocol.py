@@ -302,6 +302,18 @@ def test_a_message_of_the_previous_version_is_refused_on_the_wire_naming_both_ve
     assert type(message).from_dict(data) == message  # a recording's version-1 message reads as today's
 
 
+@pytest.mark.parametrize("message", EXAMPLES, ids=lambda m: m.TYPE)
+@pytest.mark.parametrize("key,reason", [("type", "type"), ("version", "version")])
+def test_a_message_without_its_type_or_version_is_refused_by_its_own_decode(message, key, reason):
+    # the observation's and the action's decode take a good message in one pass; these must still be refused
+    data = json.loads(message.encode())
+    assert type(message).decode(json.dumps(data).encode()) == message
+    data.pop(key)
+    with pytest.raises(MessageError) as info:
+        type(message).decode(json.dumps(data).encode())
+    assert info.value.reason == reason
+
+
 @pytest.mark.parametrize("version", [None, True, 1.0, "2", 3, 0])
 def test_a_missing_or_foreign_version_is_refused_as_version(version):
     data = good_obs()

@@ -29,10 +29,12 @@ def cpg_parameters(action_index: int) -> dict:
     }
 
 
-_CPG_TABLE = {a: cpg_parameters(a) for a in range(SAFE_STOP, N_ACTIONS)}
+CPG_OF_ACTION: dict[int, dict] = {a: cpg_parameters(a) for a in range(SAFE_STOP, N_ACTIONS)}
+"""Each action index's CPG parameters as `cpg_parameters` gives them, built once and shared by every message
+made from it (a fish process sends one per observation): read them, never change them."""
 
 
 def check_action_cpg(message: FishAction) -> None:
     """MessageError('cpg') unless the CPG parameters are exactly those of the action index."""
-    if message.cpg != _CPG_TABLE[message.action]:
+    if message.cpg != CPG_OF_ACTION[message.action]:
         raise MessageError("cpg", f"CPG parameters do not match action {message.action} of Table I")

@@ -83,6 +83,9 @@ class Message(Struct, frozen=True, forbid_unknown_fields=True, tag_field="type",
     FIELDS: ClassVar[tuple[str, ...]]
     """The message's own fields in order (without "type" and "version")."""
     _decoder: ClassVar[msgspec.json.Decoder]
+    LITERAL_STRINGS: ClassVar[bool] = False
+    """True for a type whose only strings are fixed values (its tag, literals, field names): in its bytes,
+    '"type"' and '"version"' can only be keys, so `decode` may check their presence by a bytes search."""
 
     version: Literal[PROTOCOL_VERSION] = PROTOCOL_VERSION  # type: ignore[valid-type]
     """Required on the wire: `decode` checks it (with "type") before the fields; a constructor fills it in."""
@@ -121,6 +124,15 @@ class Message(Struct, frozen=True, forbid_unknown_fields=True, tag_field="type",
     @classmethod
     def decode(cls, payload: bytes | bytearray | memoryview | str) -> Message:
         """The message in `payload`, or MessageError naming why it is refused."""
+        if cls.LITERAL_STRINGS and type(payload) is bytes:  # one decode for a good message (a fish's, the hub's)
+            check_size(payload)
+            try:
+                message = cls._decoder.decode(payload)
+            except (msgspec.DecodeError, msgspec.ValidationError):
+                message = None  # below, the envelope's checks name why, as for any payload
+            # decoded, the tag and version are right where present; both must be (their keys, by LITERAL_STRINGS)
+            if message is not None and b'"version"' in payload and b'"type"' in payload:
+                return message
         kind, version = _envelope(payload)
         if kind != cls.TYPE:
             raise MessageError("type", f"expected type {cls.TYPE!r}, got {_shown(kind)!r}")
@@ -154,6 +166,8 @@ def _plain(message: Message, name: str) -> None:
 class FishObservation(Message, tag="shoal.FishObservation"):
     """Hub or tracker to fish: the 11 observation values of one step."""
 
+    LITERAL_STRINGS: ClassVar[bool] = True
+
     fish: FishId
     step: Annotated[Step, Meta(description="the step it belongs to; the answer carries the same number")]
     stamp: Stamp
@@ -175,6 +189,8 @@ class CpgParameters(Struct, frozen=True, forbid_unknown_fields=True):
 class FishAction(Message, tag="shoal.FishAction"):
     """Fish to hub: the action index and its CPG parameters answering one observation step."""
 
+    LITERAL_STRINGS: ClassVar[bool] = True
+
     fish: FishId
     step: Annotated[int, Meta(ge=-1, description="the observation step this answers; -1 if none was seen yet")]
     stamp: Stamp
@@ -186,7 +202,8 @@ class FishAction(Message, tag="shoal.FishAction"):
     source: Annotated[Source, Meta(description="'policy', or 'watchdog' for a safe stop")]
 
     def __post_init__(self) -> None:
-        _plain(self, "cpg")
+        if type(self.cpg) is not dict:  # decoded: a CpgParameters Struct (a constructor passes the dict)
+            _plain(self, "cpg")
 
 
 class FormationMessage(Message, tag="shoal.Formation"):
