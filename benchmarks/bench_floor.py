@@ -7,11 +7,13 @@ One router process (eclipse-zenoh in router mode, configured as `shoal router` c
 one "hub" process and N "echo" processes, every one a separate interpreter that imports zenoh
 and the standard library only. Each step the hub publishes fish i's observation on
 `shoal/fish/{i}/obs` (batched, not express, congestion control BLOCK, as simhub/hub.py), waits for N
-answers on `shoal/fish/*/action` (a callback hands each to the main thread) and publishes the
+answers on `shoal/fish/*/action` (blocked in Zenoh's receive on a FIFO channel, a waker thread ending the wait at
+the deadline, as simhub.hub_inbox) and publishes the
 swarm state on `shoal/swarm/state` (BLOCK); it publishes a hub status once a second and waits
 for the echoes' liveliness tokens `shoal/fish/{i}/alive` before the first step. Each echo does
-what `agents.controller.run_agent` does around its controller: a callback queues the sample,
-the main thread takes the newest and publishes fish i's answer (express, BLOCK). The payloads
+what `agents.controller.run_agent` does around its controller: its main thread waits in Zenoh's
+receive on a FIFO channel, takes the newest sample and publishes fish i's answer (express, BLOCK),
+under the Zenoh runtime `shoal agent` uses (`simhub.wire.session.ONE_LINK_RUNTIME`). The payloads
 are the runtime's own messages for N fish, encoded once by shoal in this (the parent) process
 before anything starts; the children send those bytes. The hub times a step as shoal's hub
 does (from the first observation out to the state out) and counts every step.
@@ -25,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import queue
 import signal
@@ -46,6 +49,12 @@ REALTIME_CATCH_UP = 0.5
 STARTING_AT_ONCE = 4
 """Echoes started together before waiting for one to be ready (as shoal.launch starts agents)."""
 CONNECT_TIMEOUT_MS = 5000
+ACTION_QUEUE = 8192
+"""Samples the hub's FIFO channel of answers holds (simhub.hub.ACTION_QUEUE; tests/test_floor.py checks)."""
+WAKE_FISH = "hub-wake"
+"""The key segment of the hub's own nudge (simhub.hub_inbox.WAKE_FISH)."""
+WAKER_POLL_S = 0.1
+"""How often the waker looks at the deadline (simhub.hub_inbox.WAKER_POLL_S)."""
 OBS_EXPRESS = False
 """Whether the hub's observations are express (simhub.wire.session.OBSERVATIONS_EXPRESS; tests/test_floor.py
 checks that the two agree)."""
@@ -103,30 +112,33 @@ def serve_router(endpoint: str) -> None:
 
 
 def serve_echo(endpoint: str, fish: int, payloads: dict) -> None:
-    """Fish `fish`'s stand-in: answer the newest observation with the fish's action bytes until SIGTERM."""
+    """Fish `fish`'s stand-in: answer the newest observation with the fish's action bytes until SIGTERM, receiving
+    as `agents.controller.run_agent` does: blocked in Zenoh's own receive on a FIFO channel, woken on stop by an
+    empty sample put on its own key that never leaves the session."""
     import zenoh
 
     stop = _stop_event()
     answer = payloads["action"][fish].encode()
-    inbox: queue.SimpleQueue = queue.SimpleQueue()
     block = zenoh.CongestionControl.BLOCK
+    obs_key = f"{NAMESPACE}/fish/{fish}/obs"
     with zenoh.open(_config("client", endpoint)) as session:
         pub = session.declare_publisher(f"{NAMESPACE}/fish/{fish}/action", express=True, congestion_control=block)
-        sub = session.declare_subscriber(f"{NAMESPACE}/fish/{fish}/obs", lambda s: inbox.put(s.payload.to_bytes()))
+        sub = session.declare_subscriber(obs_key, zenoh.handlers.FifoChannel(64))
         token = session.liveliness().declare_token(f"{NAMESPACE}/fish/{fish}/alive")
+
+        def wake_on_stop() -> None:
+            stop.wait()
+            session.put(obs_key, b"", allowed_destination=zenoh.Locality.SESSION_LOCAL)
+
+        threading.Thread(target=wake_on_stop, daemon=True).start()
         _ready(f"echo {fish}")
         try:
             while not stop.is_set():
-                try:
-                    inbox.get(timeout=0.2)
-                except queue.Empty:
-                    continue
-                while True:  # the newest of several waiting, as run_agent answers
-                    try:
-                        inbox.get_nowait()
-                    except queue.Empty:
-                        break
-                pub.put(answer)
+                payload = sub.recv().payload.to_bytes()
+                while (newer := sub.try_recv()) is not None:  # the newest of several waiting, as run_agent answers
+                    payload = newer.payload.to_bytes()
+                if payload:
+                    pub.put(answer)
         finally:
             token.undeclare()
             sub.undeclare()
@@ -142,8 +154,9 @@ def serve_hub(endpoint: str, n: int, steps: int, payloads: dict, hz: float = 0.0
     block = zenoh.CongestionControl.BLOCK
     obs = [p.encode() for p in payloads["obs"]]
     state, status = payloads["state"].encode(), payloads["status"].encode()
-    answers: queue.SimpleQueue = queue.SimpleQueue()
     alive: queue.SimpleQueue = queue.SimpleQueue()
+    deadline = [math.inf]
+    """When the lockstep wait for answers ends (time.monotonic), as simhub.hub_inbox.HubWaker is armed."""
     with zenoh.open(_config("client", endpoint)) as session:
         put_kind = zenoh.SampleKind.PUT
         obs_pubs = [
@@ -152,8 +165,21 @@ def serve_hub(endpoint: str, n: int, steps: int, payloads: dict, hz: float = 0.0
         ]
         state_pub = session.declare_publisher(f"{NAMESPACE}/swarm/state", congestion_control=block)
         status_pub = session.declare_publisher(f"{NAMESPACE}/hub/status")
+        answers = session.declare_subscriber(f"{NAMESPACE}/fish/*/action", zenoh.handlers.FifoChannel(ACTION_QUEUE))
+        wake_key = f"{NAMESPACE}/fish/{WAKE_FISH}/action"
+
+        def waker() -> None:  # as HubWaker: polls, and ends a blocked receive once its deadline passed
+            fired = None
+            while True:
+                due = deadline[0]
+                time.sleep(WAKER_POLL_S if due == fired else min(WAKER_POLL_S, max(0.0, due - time.monotonic())))
+                if due != fired and time.monotonic() >= due:
+                    fired = due
+                    session.put(wake_key, b"", allowed_destination=zenoh.Locality.SESSION_LOCAL)
+
+        threading.Thread(target=waker, daemon=True).start()
         subs = [
-            session.declare_subscriber(f"{NAMESPACE}/fish/*/action", lambda s: answers.put(s.payload.to_bytes())),
+            answers,
             session.liveliness().declare_subscriber(
                 f"{NAMESPACE}/fish/*/alive", lambda s: alive.put((str(s.key_expr), s.kind == put_kind)), history=True
             ),
@@ -182,12 +208,8 @@ def serve_hub(endpoint: str, n: int, steps: int, payloads: dict, hz: float = 0.0
                 if next_tick < now - period:
                     next_tick = now + period
                 t0 = time.perf_counter()
-                while True:  # the answers that came since the last tick
-                    try:
-                        answers.get_nowait()
-                    except queue.Empty:
-                        break
-                    answered += 1
+                while (sample := answers.try_recv()) is not None:  # the answers that came since the last tick
+                    answered += bool(sample.payload.to_bytes())
                 state_pub.put(state)
                 for pub, payload in zip(obs_pubs, obs, strict=True):
                     pub.put(payload)
@@ -196,14 +218,14 @@ def serve_hub(endpoint: str, n: int, steps: int, payloads: dict, hz: float = 0.0
             t0 = time.perf_counter()
             for pub, payload in zip(obs_pubs, obs, strict=True):
                 pub.put(payload)
-            due, got = time.monotonic() + DEADLINE_S, 0
-            while got < n:
-                try:
-                    answers.get(timeout=max(0.0, due - time.monotonic()))
-                except queue.Empty:
+            deadline[0], got = time.monotonic() + DEADLINE_S, 0
+            while got < n:  # blocked in Zenoh's receive, as simhub.hub's lockstep loop
+                if answers.recv().payload.to_bytes():
+                    got += 1
+                elif time.monotonic() >= deadline[0]:  # the waker's nudge: the deadline passed
                     missed += n - got
                     break
-                got += 1
+            deadline[0] = math.inf
             state_pub.put(state)
             times.append(time.perf_counter() - t0)
         print("measured", flush=True)
@@ -269,8 +291,9 @@ def peak_rss_mb(pid: int) -> float | None:
 class FloorProc:
     """One child of the floor (`bench_floor.py --role ...`), its output lines queued by a reader thread."""
 
-    def __init__(self, role: str, *args: str, argv: list[str] | None = None) -> None:
-        """`bench_floor.py --role ROLE ARGS...`, or `python ARGV...` when argv is given."""
+    def __init__(self, role: str, *args: str, argv: list[str] | None = None, env: dict | None = None) -> None:
+        """`bench_floor.py --role ROLE ARGS...`, or `python ARGV...` when argv is given; `env` added to its
+        environment."""
         self.role = role
         argv = [str(Path(__file__).resolve()), "--role", role, *args] if argv is None else argv
         self.popen = subprocess.Popen(
@@ -280,7 +303,7 @@ class FloorProc:
             stderr=subprocess.STDOUT,
             text=True,
             bufsize=1,
-            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+            env={**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})},
         )
         self.lines: queue.SimpleQueue = queue.SimpleQueue()
         self.tail: list[str] = []
@@ -334,7 +357,10 @@ def run_floor(n: int, steps: int = 300, payloads: dict | None = None, hz: float 
     payload sizes (and late steps)."""
     import numpy as np
 
+    from simhub.wire.session import ONE_LINK_RUNTIME
+
     payloads = payloads or runtime_payloads(n)
+    echo_env = {"ZENOH_RUNTIME": os.environ.get("ZENOH_RUNTIME", ONE_LINK_RUNTIME)}  # as `shoal agent` runs Zenoh
     endpoint = free_endpoint()
     procs: list[FloorProc] = []
     with tempfile.TemporaryDirectory(prefix="shoal-floor-") as tmp:
@@ -352,7 +378,7 @@ def run_floor(n: int, steps: int = 300, payloads: dict | None = None, hz: float 
             for i in range(n):
                 if len(echoes) >= STARTING_AT_ONCE:
                     echoes[-STARTING_AT_ONCE].wait_ready()
-                echoes.append(FloorProc("echo", *common, "--id", str(i)))
+                echoes.append(FloorProc("echo", *common, "--id", str(i), env=echo_env))
             procs.extend(echoes)
             for e in echoes[-STARTING_AT_ONCE:]:
                 e.wait_ready()

@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+from simhub import hub_inbox
 from simhub.wire.messages import FishAction, FishObservation, HubStatus, SwarmState
 from simhub.wire.session import OBSERVATIONS_EXPRESS
 
@@ -24,6 +25,9 @@ def test_the_floor_sends_the_runtimes_own_messages_for_each_fish():
     assert SwarmState.decode(payloads["state"]).fish == [0, 1, 2]
     assert HubStatus.decode(payloads["status"]).fish == [0, 1, 2]
     assert bench_floor.OBS_EXPRESS == OBSERVATIONS_EXPRESS  # the same publisher options as the hub's
+    # the same receiving as the hub's and an agent's
+    assert (bench_floor.ACTION_QUEUE, bench_floor.WAKE_FISH) == (hub_inbox.ACTION_QUEUE, hub_inbox.WAKE_FISH)
+    assert bench_floor.WAKER_POLL_S == hub_inbox.WAKER_POLL_S
 
 
 def test_two_echoes_run_a_few_lockstep_steps_with_sane_figures_and_no_shoal_code_in_any_process():

@@ -10,6 +10,7 @@ import signal
 import subprocess
 import threading
 import time
+from pathlib import Path
 
 import pytest
 from procs import SHOAL, Lines, ShoalProc, wait_until
@@ -136,6 +137,14 @@ def test_a_fish_id_in_use_is_refused_in_one_line(procs, router):
     second = agent(procs, router, 3)
     assert second.popen.wait(20) == 2
     second.wait_line("already in use")
+
+
+def test_an_agent_runs_zenoh_with_one_receiving_thread_for_its_one_link(procs, router):
+    one = agent(procs, router, 4)
+    one.wait_line("agent 4 ready")
+    threads = [Path(f"/proc/{one.popen.pid}/task/{t}/comm").read_text().strip()
+               for t in os.listdir(f"/proc/{one.popen.pid}/task")]  # fmt: skip
+    assert "rx-0" in threads and "rx-1" not in threads, threads  # Zenoh runs two by default
 
 
 def test_an_unreachable_router_is_a_clear_error_after_a_bounded_wait():

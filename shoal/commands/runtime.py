@@ -300,9 +300,10 @@ def cmd_agent(args: argparse.Namespace) -> int:
     from agents.controller import run_agent
     from agents.registry import load_policy
     from shoal.process import stop_event
-    from simhub.wire.session import client_session
+    from simhub.wire.session import client_session, use_one_link_runtime
 
     log_setup()
+    use_one_link_runtime()
     if not 0 <= args.nice <= 19:
         raise ShoalError(f"--nice must be 0..19, got {args.nice!r}")
     os.nice(args.nice)  # before Zenoh's threads start: they inherit it

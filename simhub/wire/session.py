@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import threading
 from collections import Counter
 from pathlib import Path
@@ -25,6 +26,17 @@ OBSERVATIONS_EXPRESS = False
 """Whether the observations the hub and the tracker publish, N in a row each step, are `express` (each written at
 once): not, so that Zenoh writes a step's observations in as few batches as it can (docs/benchmarks.md: at 100
 fish in real time the hub's tick median fell from 10-13 to 2-3 ms; lockstep step times within noise)."""
+
+ONE_LINK_RUNTIME = "(rx: (worker_threads: 1))"
+"""Zenoh's runtime for a process with one link, to its router (a fish process): one receiving thread, not
+Zenoh's two. Inside 10-fish lockstep runs, agents with it beside agents without it used 0.94-0.96x the CPU
+(docs/benchmarks.md). Zenoh reads it from the ZENOH_RUNTIME environment variable when the first session opens."""
+
+
+def use_one_link_runtime() -> None:
+    """Have this process's Zenoh runtime take ONE_LINK_RUNTIME, unless ZENOH_RUNTIME already says otherwise;
+    before its first session opens."""
+    os.environ.setdefault("ZENOH_RUNTIME", ONE_LINK_RUNTIME)
 
 
 def zenoh_config(
