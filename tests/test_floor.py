@@ -13,9 +13,11 @@ from simhub.wire.session import OBSERVATIONS_EXPRESS
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
+import bench_agent_ab  # noqa: E402
 import bench_floor  # noqa: E402
 
 SHOAL = [sys.executable, "-m", "shoal"]
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_the_floor_sends_the_runtimes_own_messages_for_each_fish():
@@ -67,3 +69,10 @@ def test_the_launch_summary_splits_each_agents_cpu_into_start_up_and_steps():
     assert summary["agents_cpu_s"]["startup"] == sum(a["cpu_s_startup"] for a in summary["agents"])
     assert summary["agents_cpu_s"]["steps"] == sum(a["cpu_s_steps"] for a in summary["agents"])
     assert "agent 1 | agent 1 first action: cpu_s" in out.stderr
+
+
+def test_agents_of_two_codes_run_side_by_side_and_each_ones_cpu_is_read_over_the_same_window():
+    run = bench_agent_ab.one_run(2, ROOT, ROOT, {"ZENOH_RUNTIME": "(rx: (worker_threads: 1))"}, 0.5, 1.0)
+    assert len(run["a_cpu_s"]) == len(run["b_cpu_s"]) == 1
+    assert all(0 < s < 2.0 for s in run["a_cpu_s"] + run["b_cpu_s"])  # busy answering, within one core's window
+    assert run["b_over_a"] == run["b_cpu_s"][0] / run["a_cpu_s"][0]
