@@ -24,7 +24,7 @@ from agents.features import FEATURE_VERSION, features, features_one
 from agents.obs_filter import ObservationFilter
 from simhub.actions import DELTA_ALPHA_TABLE_RAD, DELTA_P_CM, N_ACTIONS
 from simhub.errors import ShoalError
-from simhub.observation import OBS_FIELDS, OBS_LAYOUT_VERSION
+from simhub.observation import OBS_FIELDS, OBS_LAYOUT_VERSION, OBS_SIZE
 
 POLICY_FORMAT = "shoal-policy"
 POLICY_FORMAT_VERSION = 1
@@ -157,8 +157,6 @@ def _one_fish_network(fused: list[tuple[np.ndarray, np.ndarray]], n_streams: int
     return greedy
 
 
-N_OBS = len(OBS_FIELDS)
-
 FUSED_MAX_FISH = 16
 """`act` on at most this many fish (a fish process asks for one) runs `_fused_mean_streams` for the 'mean'
 rule: its last layer is one matmul, not S and a mean; on more, `q_values`'s network, per stream throughout."""
@@ -275,11 +273,10 @@ class NumpyPolicy:
         """One fish's greedy action from its 11 observation values, as a fish process asks for it: the action `act`
         gives on [values], with its features from `features_one` (no numpy until the network) when the policy has
         no on-board filter and fuses its streams ('mean'), else through `act`."""
-        one_fish = self._one_fish
-        if one_fish is not None and len(values) == N_OBS:
-            return one_fish(features_one(values))
-        if len(values) != N_OBS:
-            raise ShoalError(f"an observation has {N_OBS} values, got {len(values)}")
+        if len(values) != OBS_SIZE:
+            raise ShoalError(f"an observation has {OBS_SIZE} values, got {len(values)}")
+        if self._one_fish is not None:
+            return self._one_fish(features_one(values))
         return int(self.act(np.asarray(values, dtype=np.float64)[None, :], fish_ids=[fish_id])[0])
 
     def _fused_greedy(self, x: np.ndarray) -> np.ndarray:
