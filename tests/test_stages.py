@@ -106,6 +106,15 @@ def test_the_taught_stage_holds_its_decisions_for_teach_action_repeat_steps():
     assert teach_settings(same, __import__("pathlib").Path("/x")).action_repeat == same.action_repeat
 
 
+def test_the_taught_stage_starts_bunched_at_teach_bunched_start_fraction():
+    settings = TrainSettings(episodes=24_000, teach_episodes=6_000, teach_bunched_start_fraction=0.6)
+    teach = teach_settings(settings, __import__("pathlib").Path("/x"))
+    assert (teach.bunched_start_fraction, teach.teach_bunched_start_fraction) == (0.6, None)
+    assert teach.task().bunched_start_fraction == 0.6 and settings.task().bunched_start_fraction == 0.3
+    own, _ = apply_overrides(TrainSettings(teach_episodes=6_000), {"teach_bunched_start_fraction": None})
+    assert teach_settings(own, __import__("pathlib").Path("/x")).bunched_start_fraction == own.bunched_start_fraction
+
+
 def test_ensemble_teach_episodes_gives_each_member_its_own_taught_stage():
     settings, _ = apply_overrides(TrainSettings(), {"ensemble": 2, "ensemble_teach_episodes": [0, 6144]})
     assert [member_settings(settings, k).teach_episodes for k in (0, 1)] == [0, 6144]
@@ -121,6 +130,7 @@ def test_ensemble_teach_episodes_gives_each_member_its_own_taught_stage():
         ({"teach_weight": -1.0}, "teach_weight must be a finite number >= 0"),
         ({"teach_action_repeat": 0}, "teach_action_repeat must be an integer >= 1, got 0"),
         ({"teach_action_repeat": 7}, "episode_steps (300) must be a multiple of teach_action_repeat (7)"),
+        ({"teach_bunched_start_fraction": 1.5}, "teach_bunched_start_fraction must be in [0, 1] (None: the run"),
     ],
 )
 def test_bad_taught_stage_settings_are_one_line(overrides, message):

@@ -145,6 +145,10 @@ class TrainSettings:
     classical controller's in more cases (7 and 8 of 12 means at or below it on the selection seeds, against 11 and
     10 at 4), so the recipe keeps 4 (docs/learning.md, "Near-collisions and the control rate"); its decisions, and
     so its time, double."""
+    teach_bunched_start_fraction: float | None = None
+    """The second stage's bunched_start_fraction: the share of its episodes that start bunched in one sector, where
+    the classical controller demonstrates how a crowded start is ordered (None: the run's own, 0.3;
+    docs/learning.md, "Bunched starts in the taught stage")."""
     ensemble_teach_episodes: tuple[int, ...] | None = None
     """Member k's teach_episodes, one per member (taught and untaught members merged into one file); empty: every
     member takes the run's own. None: the recipe's (`teach_plan`): every member of c2vdn's ensemble taught for
@@ -227,6 +231,9 @@ class TrainSettings:
         require_non_negative("teach_gate_cm", self.teach_gate_cm)
         require_non_negative("teach_close_cm", self.teach_close_cm)
         require_choice("teach_close_teaches", self.teach_close_teaches, TEACHER_CLOSE_TEACHES)
+        bunched = self.teach_bunched_start_fraction
+        if bunched is not None and (isinstance(bunched, bool) or not 0.0 <= bunched <= 1.0):
+            raise ShoalError(f"teach_bunched_start_fraction must be in [0, 1] (None: the run's own), got {bunched!r}")
         if not 0.0 <= self.teach_epsilon <= 1.0:
             raise ShoalError(f"teach_epsilon must be in [0, 1], got {self.teach_epsilon!r}")
         if self.members > 1 and self.stream_rule != "mean":
@@ -269,6 +276,12 @@ class TrainSettings:
     def taught_action_repeat(self) -> int:
         """The taught stage's action_repeat: teach_action_repeat, or the run's own."""
         return self.action_repeat if self.teach_action_repeat is None else int(self.teach_action_repeat)
+
+    @property
+    def taught_bunched_start_fraction(self) -> float:
+        """The taught stage's bunched_start_fraction: teach_bunched_start_fraction, or the run's own."""
+        own = self.teach_bunched_start_fraction
+        return self.bunched_start_fraction if own is None else float(own)
 
     def stage_budgets_s(self) -> tuple[float, float]:
         """The time budget of the first and the taught stage: split in proportion to their decisions (episodes over

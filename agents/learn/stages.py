@@ -25,7 +25,9 @@ def teach_settings(settings, first_dir: Path):
     _, budget = settings.stage_budgets_s()
     return replace(settings, episodes=settings.teach_episodes, teach_episodes=0, time_budget_s=budget,
                    seed=settings.seed + TEACH_SEED_OFFSET, init_from=str(first_dir / "checkpoint.pt"),
-                   action_repeat=settings.taught_action_repeat, teach_action_repeat=None)  # fmt: skip
+                   action_repeat=settings.taught_action_repeat, teach_action_repeat=None,
+                   bunched_start_fraction=settings.taught_bunched_start_fraction,
+                   teach_bunched_start_fraction=None)  # fmt: skip
 
 
 def teach_overrides(settings, config_overrides: dict | None) -> dict:
