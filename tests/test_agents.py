@@ -380,6 +380,26 @@ def test_the_teacher_teaches_a_crowded_agent_under_the_gate_when_told_to():
     assert 0.0 < speed_only < everyone  # the best action at the law's speed is never further off than the law's own
 
 
+def test_the_teacher_teaches_agents_in_formation_their_speed_when_told_to():
+    from agents.learn.algorithms import algorithm_class
+    from agents.learn.common import Batch
+
+    feats = features(Pool(3, n_envs=64, seed=9).reset())
+    gap_error_cm = np.abs(feats[..., 3:5]).max(axis=-1) * 10.0
+    cls = algorithm_class("c2vdn")
+    actions = np.random.default_rng(0).integers(0, 15, feats.shape[:2])
+    batch = Batch(*(torch.from_numpy(a) for a in (feats, actions, np.zeros(feats.shape[:2], np.float32), feats)))
+    losses = {}
+    for gate, in_formation in ((float(gap_error_cm.max()) + 1.0, "nothing"), (float(gap_error_cm.max()) + 1.0, "speed"),
+                               (0.0, "nothing")):  # fmt: skip
+        config = cls.config_class(teacher_weight=1.0, teacher_gate_cm=gate, teacher_in_formation=in_formation)
+        losses[(gate > 0, in_formation)] = cls(3, N_FEATURES, config, seed=0).update(batch)["teacher_loss"]
+    nobody, speed_only, everyone = losses.values()
+    assert nobody == 0.0 and 0.0 < speed_only < everyone, losses  # every agent in formation: its speed alone taught
+    with pytest.raises(ShoalError, match="teacher_in_formation must be one of nothing, speed, got 'turn'"):
+        cls.config_class(teacher_in_formation="turn")
+
+
 def test_the_torch_free_list_of_value_based_algorithms_is_the_registrys():
     from agents.learn.settings import VALUE_BASED_ALGORITHMS
     from agents.learn.value_based import ValueBased

@@ -93,6 +93,7 @@ def test_the_time_budget_is_split_between_the_stages_by_their_episodes():
     assert teach_overrides(settings, {"lr": 3e-4}) == {"lr": 3e-4, "teacher_weight": 1.0, "teacher_gate_cm": 8.0,
                                                        "teacher_close_cm": settings.teach_close_cm,
                                                        "teacher_close_teaches": settings.teach_close_teaches,
+                                                       "teacher_in_formation": "nothing",
                                                        "epsilon_start": 0.1}  # fmt: skip
 
 

@@ -14,6 +14,8 @@ from simhub.formation import DEFAULT_RADIUS_CM, validate_n_fish
 STREAM_RULE_NAMES = tuple(STREAM_RULES)
 TEACHER_CLOSE_TEACHES = ("action", "speed")
 """What a crowded agent may be taught (agents.learn.value_based.ValueConfig.teacher_close_teaches)."""
+TEACHER_IN_FORMATION = ("nothing", "speed")
+"""What an agent in formation may be taught (agents.learn.value_based.ValueConfig.teacher_in_formation)."""
 MIXED_FISH = 5
 """The recipe's second pool size: 3- and 5-fish rounds in turn (docs/learning.md, "Mixed rounds")."""
 RECIPE_ENSEMBLE = 2
@@ -136,6 +138,9 @@ class TrainSettings:
     docs/learning.md, "Near-collisions in a crowded ring")."""
     teach_close_teaches: str = "action"
     """The second stage's teacher_close_teaches: what those crowded agents are taught, 'action' or 'speed'."""
+    teach_in_formation: str = "nothing"
+    """The second stage's teacher_in_formation: what agents within the gate are taught, 'nothing' or the classical
+    controller's 'speed' level (docs/learning.md, "The speed in formation")."""
     teach_epsilon: float = 0.1
     """The second stage's epsilon_start (it decays to epsilon_end over a sixth of its episodes, as the first's)."""
     teach_action_repeat: int | None = None
@@ -231,6 +236,7 @@ class TrainSettings:
         require_non_negative("teach_gate_cm", self.teach_gate_cm)
         require_non_negative("teach_close_cm", self.teach_close_cm)
         require_choice("teach_close_teaches", self.teach_close_teaches, TEACHER_CLOSE_TEACHES)
+        require_choice("teach_in_formation", self.teach_in_formation, TEACHER_IN_FORMATION)
         bunched = self.teach_bunched_start_fraction
         if bunched is not None and (isinstance(bunched, bool) or not 0.0 <= bunched <= 1.0):
             raise ShoalError(f"teach_bunched_start_fraction must be in [0, 1] (None: the run's own), got {bunched!r}")

@@ -34,7 +34,8 @@ def teach_overrides(settings, config_overrides: dict | None) -> dict:
     """The taught stage's hyperparameters: the run's, with the teacher on and exploration restarted."""
     return {**(config_overrides or {}), "teacher_weight": settings.teach_weight,
             "teacher_gate_cm": settings.teach_gate_cm, "teacher_close_cm": settings.teach_close_cm,
-            "teacher_close_teaches": settings.teach_close_teaches, "epsilon_start": settings.teach_epsilon}  # fmt: skip
+            "teacher_close_teaches": settings.teach_close_teaches, "teacher_in_formation": settings.teach_in_formation,
+            "epsilon_start": settings.teach_epsilon}  # fmt: skip
 
 
 def train_run(settings, out_dir, resume: bool = False, progress: bool = True, config_overrides: dict | None = None,

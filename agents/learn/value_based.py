@@ -19,7 +19,7 @@ from torch import nn
 from agents.classical import ClassicalController
 from agents.features import observation_of
 from agents.learn.common import Algorithm, BaseConfig, Batch, EnsembleMLP, soft_update
-from agents.learn.settings import TEACHER_CLOSE_TEACHES
+from agents.learn.settings import TEACHER_CLOSE_TEACHES, TEACHER_IN_FORMATION
 from agents.policy_file import PolicyWeights
 from simhub.actions import N_ACTIONS, TURNS
 from simhub.errors import ShoalError, require_choice
@@ -54,8 +54,15 @@ class ValueConfig(BaseConfig):
     """What a crowded agent (taught by teacher_close_cm alone) is taught: the classical controller's 'action', or
     its 'speed' only (a margin toward the best action at the law's speed level; the learner keeps its own turn)."""
 
+    teacher_in_formation: str = "nothing"
+    """Under a gate, what an agent in formation (neither past the gate nor crowded) is taught: 'nothing' (the
+    learner alone), or the classical controller's 'speed' level (the margin of teacher_close_teaches 'speed'):
+    the learned policies pick the high speed where the spacing error is within a centimetre and the law keeps the
+    middle one (docs/learning.md, "The speed in formation")."""
+
     def __post_init__(self) -> None:
         require_choice("teacher_close_teaches", self.teacher_close_teaches, TEACHER_CLOSE_TEACHES)
+        require_choice("teacher_in_formation", self.teacher_in_formation, TEACHER_IN_FORMATION)
 
 
 class ValueBased(Algorithm):
@@ -122,6 +129,8 @@ class ValueBased(Algorithm):
             loss = shortfall * gapped + self._speed_shortfall(q_all, taught) * (crowded & ~gapped)
         else:
             loss = shortfall * (gapped | crowded)
+        if self.config.teacher_in_formation == "speed":
+            loss = loss + self._speed_shortfall(q_all, taught) * ~(gapped | crowded)
         return loss.sum() / shortfall.numel()
 
     def _speed_shortfall(self, q_all: torch.Tensor, taught: torch.Tensor) -> torch.Tensor:
