@@ -53,16 +53,18 @@ class ClassicalController:
     def reset(self) -> None:
         """Nothing to forget: the law is a pure function of the observation."""
 
+    def spacing_error_cm(self, obs: np.ndarray) -> np.ndarray:
+        """e_i (...,) of observations (..., 11): sum_j w_ij (d_ij - d_hat_ij), w_ij = clip(g cos phi_ij, -1, 1), cm."""
+        obs = np.asarray(obs, dtype=float)
+        w_j = np.clip(self.ahead_gain * np.cos(obs[..., 7]), -1.0, 1.0)
+        w_k = np.clip(self.ahead_gain * np.cos(obs[..., 8]), -1.0, 1.0)
+        return w_j * (obs[..., 3] - obs[..., 9]) + w_k * (obs[..., 4] - obs[..., 10])
+
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Action indices (...,) for observations (..., 11)."""
         obs = np.asarray(obs, dtype=float)
         n_turns = len(TURNS)
-        d_ij, d_ik = obs[..., 3], obs[..., 4]
-        phi_ij, phi_ik = obs[..., 7], obs[..., 8]
-        d_hat_ij, d_hat_ik = obs[..., 9], obs[..., 10]
-        w_j = np.clip(self.ahead_gain * np.cos(phi_ij), -1.0, 1.0)
-        w_k = np.clip(self.ahead_gain * np.cos(phi_ik), -1.0, 1.0)
-        spacing_error = w_j * (d_ij - d_hat_ij) + w_k * (d_ik - d_hat_ik)
+        spacing_error = self.spacing_error_cm(obs)
         speed = np.where(spacing_error > self.spacing_band_cm, 2, np.where(spacing_error < -self.spacing_band_cm, 0, 1))
 
         curvature = self.pursuit_gain * 2.0 * np.sin(obs[..., 1]) / self.perceptual_radius_cm

@@ -122,6 +122,10 @@ class TaskConfig:
     """c of the crowding term r_i -= c sum_j max(0, min(proximity_cm, d_hat_ij) - d_ij) (0: the paper's reward)."""
     proximity_cm: float = 14.0
     """Neighbours closer than this (and than their target distance d_hat_ij) cost the crowding term, cm."""
+    gap_huber_cm: float = 0.0
+    """delta of a Huber gap term (0: the paper's |d_ij - d_hat_ij|): a gap error g costs g^2 / (2 delta) within delta
+    and |g| - delta / 2 beyond, so an error inside the noise costs next to nothing and the reward stops paying to
+    chase it, while a large one costs what it always did (err_f, the metric, is a squared error)."""
     effort_weight: float = 0.0
     """k of the effort term r_i -= k |speed level - middle| per step, cm (0: the paper's reward): the low and the
     high speed cost k each, so the middle speed is kept unless leaving it buys more than k of the other terms."""
@@ -178,6 +182,7 @@ class TaskConfig:
         require_non_negative("proximity_weight", self.proximity_weight)
         require_positive("proximity_cm", self.proximity_cm)
         require_non_negative("effort_weight", self.effort_weight)
+        require_non_negative("gap_huber_cm", self.gap_huber_cm)
         for name in ("pair_arcs_fraction", "wide_start_fraction", "bunched_start_fraction", "unordered_start_fraction"):
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:

@@ -293,15 +293,22 @@ def reward(obs: np.ndarray, tracking_weight: float = 1.0) -> np.ndarray:
 
 
 def reward_of_planes(
-    planes: np.ndarray, tracking_weight: float = 1.0, proximity_weight: float = 0.0, proximity_cm: float = 14.0
+    planes: np.ndarray,
+    tracking_weight: float = 1.0,
+    proximity_weight: float = 0.0,
+    proximity_cm: float = 14.0,
+    gap_huber_cm: float = 0.0,
 ) -> np.ndarray:
     """`reward` from observations as planes (11, ...), as `FormationObserver.observe_planes` gives them.
 
     proximity_weight > 0 adds the crowding term -c sum_j max(0, min(proximity_cm, d_hat_ij) - d_ij): a
     neighbour closer than both its target distance and proximity_cm costs more than one as far beyond it
-    (simhub.TaskConfig; the paper's reward is c = 0).
+    (simhub.TaskConfig; the paper's reward is c = 0). gap_huber_cm = delta > 0 charges each gap error g as
+    g^2 / (2 delta) within delta and |g| - delta / 2 beyond (the paper: |g|).
     """
     gaps = np.abs(planes[3:5] - planes[9:11])
+    if gap_huber_cm:
+        gaps = np.where(gaps <= gap_huber_cm, gaps * gaps / (2.0 * gap_huber_cm), gaps - gap_huber_cm / 2.0)
     r = -tracking_weight * np.abs(planes[2]) - gaps[0] - gaps[1]
     if proximity_weight:
         crowding = np.minimum(planes[9:11], proximity_cm) - planes[3:5]

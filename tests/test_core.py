@@ -142,6 +142,17 @@ def test_the_crowding_term_charges_only_a_neighbour_closer_than_both_thresholds(
     assert reward_of_planes(obs, 1.0, 4.0, 14.0) == reward_of_planes(obs, 1.0)
 
 
+def test_the_huber_gap_term_is_square_within_delta_and_the_papers_beyond():
+    from simhub.observation import reward_of_planes
+
+    obs = np.zeros(11)
+    obs[3], obs[4], obs[9], obs[10] = 51.0, 40.0, 50.0, 50.0  # gap errors 1 (within 3) and 10 (beyond)
+    assert reward_of_planes(obs, 1.0) == -11.0
+    assert reward_of_planes(obs, 1.0, gap_huber_cm=3.0) == pytest.approx(-(1.0 / 6.0) - (10.0 - 1.5))
+    with pytest.raises(ShoalError, match="gap_huber_cm must be"):
+        TaskConfig(gap_huber_cm=-1.0)
+
+
 def test_the_pool_pays_the_crowding_term_its_task_names():
     formation = Formation.make(3, 80.0)
     rewards = []

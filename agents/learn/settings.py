@@ -93,6 +93,9 @@ class TrainSettings:
     """c of the crowding term: a neighbour closer than min(proximity_cm, d_hat_ij) costs c per cm more (0: off)."""
     proximity_cm: float = 14.0
     """Distance under which a neighbour costs the crowding term, cm (near-collisions are counted under 10)."""
+    gap_huber_cm: float = 0.0
+    """delta of the Huber gap term: gap errors within delta cost g^2 / (2 delta), beyond |g| - delta / 2
+    (simhub.TaskConfig; 0: the paper's |g|)."""
     effort_weight: float = 0.0
     """k of the effort term: the low and the high speed level cost k cm of reward a step (simhub.TaskConfig; 0: off)."""
     stream_rule: str = "mean"
@@ -318,6 +321,7 @@ class TrainSettings:
             proximity_weight=self.proximity_weight,
             proximity_cm=self.proximity_cm,
             effort_weight=self.effort_weight,
+            gap_huber_cm=self.gap_huber_cm,
             episode_steps=self.episode_steps,
             min_arc_rad=math.radians(self.min_arc_deg),
             pair_arcs_fraction=self.pair_arcs_fraction,

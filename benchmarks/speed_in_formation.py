@@ -1,0 +1,127 @@
+"""How a policy's speed level follows the spacing error in formation, and what the classical law's speed would buy it.
+
+    python benchmarks/speed_in_formation.py --policy classical default --fish 10 --episodes 10 --seed 20000
+    python benchmarks/speed_in_formation.py --policy runs/c2vdn/policy.npz --override-gate 8 --episodes 30
+
+Each episode runs --fish fish on R_C = --radius for 1500 steps. Over the steady window (the second half) every
+fish's spacing error e_i (the classical controller's: sum_j w_ij (d_ij - d_hat_ij), w_ij = +1 for a neighbour ahead,
+-1 behind; agents.classical) is binned, and the table gives the share of the low, middle and high speed levels the
+policy picks in each bin. The classical law keeps the middle level for |e_i| <= 3 cm. `--override-gate G` also runs
+each learned policy with its speed level replaced by the classical controller's for fish whose observed gap error is
+at most G cm (its own best turn at that level), and reports both steady errors: what the speed choice in formation
+costs the spacing (docs/learning.md, "The speed in formation").
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from agents import load_policy
+from agents.classical import ClassicalController
+from agents.evaluate import evaluate
+from simhub.actions import SPEED_LEVELS, TURNS
+from simhub.episode import run_episodes
+
+STEPS = 1500
+BINS_CM = (-np.inf, -9.0, -6.0, -3.0, -1.0, 1.0, 3.0, 6.0, 9.0, np.inf)
+"""Edges of the spacing-error bins, cm."""
+CLASSICAL = ClassicalController()
+
+
+class ClassicalSpeedInFormation:
+    """A learned policy whose fish within the gate take the classical controller's speed level and their own best
+    turn at it; the others act as the policy does."""
+
+    takes_fish_ids = False
+
+    def __init__(self, policy, gate_cm: float) -> None:
+        self.policy, self.gate_cm = policy, gate_cm
+        self.name = f"{policy.name} + classical speed within {gate_cm:g} cm"
+
+    def reset(self) -> None:
+        self.policy.reset()
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        obs = np.asarray(obs)
+        q = self.policy.q_values(obs)
+        speed = CLASSICAL.act(obs) // len(TURNS)
+        by_level = q.reshape(*q.shape[:-1], len(SPEED_LEVELS), len(TURNS))
+        at_level = np.take_along_axis(by_level, speed[..., None, None], axis=-2)[..., 0, :]
+        classical_speed = speed * len(TURNS) + at_level.argmax(axis=-1)
+        gap_error_cm = np.maximum(np.abs(obs[..., 3] - obs[..., 9]), np.abs(obs[..., 4] - obs[..., 10]))
+        return np.where(gap_error_cm <= self.gate_cm, classical_speed, q.argmax(axis=-1))
+
+
+class Recorded:
+    """A policy that keeps every observation it is given and every action it gives."""
+
+    takes_fish_ids = False
+
+    def __init__(self, policy) -> None:
+        self.policy, self.meta, self.obs, self.actions = policy, getattr(policy, "meta", {}), [], []
+
+    def reset(self) -> None:
+        self.policy.reset()
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        action = np.asarray(self.policy.act(obs))
+        self.obs.append(np.array(obs, dtype=float))
+        self.actions.append(action.copy())
+        return action
+
+
+def speed_shares(policy, n_fish: int, radius_cm: float, episodes: int, seed: int) -> dict:
+    """Per spacing-error bin: its share of the steady steps and the low / middle / high shares picked there."""
+    recorded = Recorded(policy)
+    run_episodes(recorded, n_fish, STEPS, episodes=episodes, seed=seed, radius_cm=radius_cm)
+    steady = slice(STEPS // 2, STEPS)
+    error = CLASSICAL.spacing_error_cm(np.stack(recorded.obs[steady])).ravel()
+    level = (np.stack(recorded.actions[steady]) // len(TURNS)).ravel()
+    which = np.digitize(error, BINS_CM[1:-1])
+    rows = []
+    for b in range(len(BINS_CM) - 1):
+        inside = which == b
+        shares = [float(np.mean(level[inside] == k)) if inside.any() else 0.0 for k in range(len(SPEED_LEVELS))]
+        rows.append({"from_cm": BINS_CM[b], "to_cm": BINS_CM[b + 1], "share": float(inside.mean()), "levels": shares})
+    return {"mean_level": float(level.mean()), "bins": rows}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--policy", nargs="+", default=["classical", "default"])
+    parser.add_argument("--fish", type=int, default=10)
+    parser.add_argument("--radius", type=float, default=80.0)
+    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--seed", type=int, default=20000, help="first episode's seed (selection seeds by default)")
+    parser.add_argument("--override-gate", type=float, default=None, metavar="CM")
+    parser.add_argument("--out", type=Path)
+    args = parser.parse_args()
+    out = {"fish": args.fish, "radius_cm": args.radius, "episodes": args.episodes, "seed": args.seed, "policies": {}}
+    for name in tqdm(args.policy, desc="policies"):
+        policy = load_policy(name)
+        row = speed_shares(policy, args.fish, args.radius, args.episodes, args.seed)
+        tqdm.write(f"== {name}: mean speed level {row['mean_level']:.3f} (0 low, 1 middle, 2 high)")
+        for b in row["bins"]:
+            low, mid, high = b["levels"]
+            tqdm.write(f"  e_i in [{b['from_cm']:5.0f}, {b['to_cm']:4.0f}) cm: {b['share']:5.1%} of steps, "
+                       f"low / middle / high {low:.2f} / {mid:.2f} / {high:.2f}")  # fmt: skip
+        if args.override_gate is not None and hasattr(policy, "q_values"):
+            for label, p in (
+                ("own", policy),
+                ("classical_speed", ClassicalSpeedInFormation(policy, args.override_gate)),
+            ):
+                steady = evaluate(p, label, [args.fish], args.radius, args.episodes, args.seed, STEPS)[1]
+                row[f"{label}_err_t"], row[f"{label}_err_f"] = steady["err_t"], steady["err_f"]
+                tqdm.write(f"  {label:15s} steady err_t {steady['err_t']:.2f}  err_f {steady['err_f']:.2f} cm^2")
+        out["policies"][name] = row
+    if args.out:
+        args.out.write_text(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()
