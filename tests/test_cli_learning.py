@@ -181,6 +181,21 @@ def test_reproduce_writes_the_table_and_the_reward_figure(tmp_path):
     assert (out / "table2.md").read_text() == table  # the finished run's table stays
     ledger = json.loads((out / "invocations.json").read_text())
     assert len(ledger) == 1 and ledger[0]["runs_finished"] == 2 and ledger[0]["wall_s"] == summary["wall_s"]
+    assert ledger[0]["complete"] and ledger[0]["started"] <= ledger[0]["ended"]
     assert not (out / "ddpg" / "seed0" / "eval.json").exists()
     empty = shoal("reproduce", "--out", str(tmp_path / "nothing"), "--table-only", timeout=60)
     assert empty.returncode == 2 and "is not a folder of reproduce runs" in empty.stderr
+
+
+def test_a_reproduce_invocation_cut_short_keeps_its_time_in_the_ledger(tmp_path):
+    from agents.learn.reproduce import _log_invocation, _start_invocation, _wall_text
+
+    first = _start_invocation(tmp_path)  # killed before its first run finished: started, no time yet
+    ledger = json.loads((tmp_path / "invocations.json").read_text())
+    assert first == 0 and ledger[0]["complete"] is False and ledger[0]["wall_s"] == 0.0
+    _log_invocation(tmp_path, first, 600.0, 3)  # ... then its third run finished, and it was killed
+    second = _start_invocation(tmp_path)
+    ledger = _log_invocation(tmp_path, second, 300.0, 5, complete=True)
+    assert [(i["wall_s"], i["runs_finished"], i["complete"]) for i in ledger] == [(600.0, 3, False), (300.0, 5, True)]
+    assert _wall_text(ledger) == "15.0 min over 2 invocations (1 cut short)"
+    assert _wall_text([{"ended": "x", "wall_s": 60.0, "runs_finished": 1}]) == "1.0 min"  # an older ledger's entry

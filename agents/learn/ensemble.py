@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import csv
 import json
-import multiprocessing
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -26,6 +25,7 @@ from pathlib import Path
 
 from agents.evaluate import PROTOCOL_CASES
 from agents.learn.greedy_eval import evaluate_policy
+from agents.learn.processes import spawn_pool
 from agents.learn.settings import TrainSettings
 from agents.policy_file import load_policy_file, save_ensemble
 from simhub.errors import ShoalError
@@ -222,8 +222,8 @@ def _cores_for(jobs: int) -> int:
 
 
 def _core_pool(jobs: int) -> ProcessPoolExecutor:
-    """A pool of fresh (spawned) processes for `jobs`, one a core."""
-    return ProcessPoolExecutor(max_workers=_cores_for(jobs), mp_context=multiprocessing.get_context("spawn"))
+    """A pool of fresh (spawned) processes for `jobs`, one a core, that end with this one."""
+    return spawn_pool(_cores_for(jobs))
 
 
 def _screen_in_parallel(screen, policies: list, settings: TrainSettings) -> dict:

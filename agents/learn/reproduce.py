@@ -13,9 +13,8 @@ from __future__ import annotations
 
 import csv
 import json
-import multiprocessing
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import asdict, replace
 from pathlib import Path
 
@@ -23,6 +22,7 @@ import numpy as np
 from tqdm import tqdm
 
 from agents.evaluate import evaluate
+from agents.learn.processes import spawn_pool
 from agents.learn.settings import ReproduceSettings, TrainSettings
 from agents.registry import load_policy
 from simhub.config import ModelConfig
@@ -127,9 +127,19 @@ def _invocations(out: Path) -> list[dict]:
     return json.loads(path.read_text()) if path.exists() else []
 
 
-def _log_invocation(out: Path, wall_s: float, finished: int) -> list[dict]:
-    invocations = [*_invocations(out), {"ended": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "wall_s": wall_s,
-                                        "runs_finished": finished}]  # fmt: skip
+def _start_invocation(out: Path) -> int:
+    """Add this invocation to the ledger before it trains (its index): a run cut short keeps its time so far."""
+    invocations = [*_invocations(out), {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "ended": None, "wall_s": 0.0,
+                                        "runs_finished": None, "complete": False}]  # fmt: skip
+    (out / INVOCATIONS).write_text(json.dumps(invocations, indent=1))
+    return len(invocations) - 1
+
+
+def _log_invocation(out: Path, index: int, wall_s: float, finished: int, complete: bool = False) -> list[dict]:
+    """Update invocation `index` of the ledger: its wall time and the runs finished in the folder by now."""
+    invocations = _invocations(out)
+    invocations[index].update(ended=time.strftime("%Y-%m-%dT%H:%M:%S%z"), wall_s=wall_s, runs_finished=finished,
+                              complete=complete)  # fmt: skip
     (out / INVOCATIONS).write_text(json.dumps(invocations, indent=1))
     return invocations
 
@@ -138,7 +148,9 @@ def _wall_text(invocations: list[dict]) -> str:
     if not invocations:
         return "not logged"
     total = sum(i["wall_s"] for i in invocations)
-    return f"{total / 60:.1f} min" + (f" over {len(invocations)} invocations" if len(invocations) > 1 else "")
+    cut = sum(not i.get("complete", True) for i in invocations)  # ledgers before 2026-12-25 logged finished ones only
+    text = f"{total / 60:.1f} min" + (f" over {len(invocations)} invocations" if len(invocations) > 1 else "")
+    return text + (f" ({cut} cut short)" if cut else "")
 
 
 def aggregate(records: list[dict], window: str = "steady") -> dict:
@@ -212,21 +224,23 @@ def reproduce(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
-    context = multiprocessing.get_context("spawn")
     if train:
-        with ProcessPoolExecutor(max_workers=settings.workers, mp_context=context) as pool:
+        index = _start_invocation(out)
+        with spawn_pool(settings.workers) as pool:
             futures = [pool.submit(_train_and_evaluate, a, s, settings, out) for s in range(settings.seeds)
                        for a in algorithms]  # fmt: skip
             futures += [pool.submit(_train_and_evaluate_ppo, s, settings, out) for s in range(settings.ppo_seeds)]
             for future in tqdm(as_completed(futures), total=len(futures), desc="reproduce", unit="run"):
                 future.result()
+                finished = len(finished_runs(out, settings, algorithms))
+                _log_invocation(out, index, time.perf_counter() - started, finished)
     records = finished_runs(out, settings, algorithms)
     if not records:
         raise ShoalError(f"no finished run in {out}: expected ALGO/seedS/eval.json (run without --table-only first)")
     records.append({"algo": "classical", "seed": None, "rows": _evaluate(load_policy("classical"), "classical",
                                                                          settings)})  # fmt: skip
     wall = time.perf_counter() - started
-    invocations = _log_invocation(out, wall, len(records) - 1) if train else _invocations(out)
+    invocations = _log_invocation(out, index, wall, len(records) - 1, complete=True) if train else _invocations(out)
     table = aggregate(records)
     order = [*ALGORITHM_ORDER, "ppo", "classical"]
     stem = "table2" if train else "table2-so-far"
