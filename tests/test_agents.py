@@ -340,15 +340,20 @@ def test_the_teacher_term_pulls_the_greedy_actions_toward_the_classical_controll
     assert agreement[10.0] > 0.75 > agreement[0.0] + 0.5, agreement
 
 
-def test_the_teacher_gate_leaves_agents_in_formation_to_the_td_error_alone():
+def _teacher_batch():
+    """(features, the c2vdn class, a batch of them with random actions and no reward): the teacher gate's tests."""
     from agents.learn.algorithms import algorithm_class
     from agents.learn.common import Batch
 
     feats = features(Pool(3, n_envs=64, seed=9).reset())
-    gap_error_cm = np.abs(feats[..., 3:5]).max(axis=-1) * 10.0
-    cls = algorithm_class("c2vdn")
     actions = np.random.default_rng(0).integers(0, 15, feats.shape[:2])
     batch = Batch(*(torch.from_numpy(a) for a in (feats, actions, np.zeros(feats.shape[:2], np.float32), feats)))
+    return feats, algorithm_class("c2vdn"), batch
+
+
+def test_the_teacher_gate_leaves_agents_in_formation_to_the_td_error_alone():
+    feats, cls, batch = _teacher_batch()
+    gap_error_cm = np.abs(feats[..., 3:5]).max(axis=-1) * 10.0
     losses = {}
     for gate in (0.0, float(np.median(gap_error_cm)), float(gap_error_cm.max()) + 1.0):
         algo = cls(3, N_FEATURES, cls.config_class(teacher_weight=1.0, teacher_gate_cm=gate), seed=0)
@@ -358,15 +363,9 @@ def test_the_teacher_gate_leaves_agents_in_formation_to_the_td_error_alone():
 
 
 def test_the_teacher_teaches_a_crowded_agent_under_the_gate_when_told_to():
-    from agents.learn.algorithms import algorithm_class
-    from agents.learn.common import Batch
-
-    feats = features(Pool(3, n_envs=64, seed=9).reset())
+    feats, cls, batch = _teacher_batch()
     observed_cm = feats[..., 3:5] * 10.0 + feats[..., 11:13] * 100.0
     nearest_cm = observed_cm.min(axis=-1)
-    cls = algorithm_class("c2vdn")
-    actions = np.random.default_rng(0).integers(0, 15, feats.shape[:2])
-    batch = Batch(*(torch.from_numpy(a) for a in (feats, actions, np.zeros(feats.shape[:2], np.float32), feats)))
     gate = float((np.abs(feats[..., 3:5]).max(axis=-1) * 10.0).max()) + 1.0  # no agent taught by its gap error
     losses = {}
     for close in (0.0, float(np.median(nearest_cm)), float(nearest_cm.max()) + 1.0):
@@ -381,14 +380,8 @@ def test_the_teacher_teaches_a_crowded_agent_under_the_gate_when_told_to():
 
 
 def test_the_teacher_teaches_agents_in_formation_their_speed_when_told_to():
-    from agents.learn.algorithms import algorithm_class
-    from agents.learn.common import Batch
-
-    feats = features(Pool(3, n_envs=64, seed=9).reset())
+    feats, cls, batch = _teacher_batch()
     gap_error_cm = np.abs(feats[..., 3:5]).max(axis=-1) * 10.0
-    cls = algorithm_class("c2vdn")
-    actions = np.random.default_rng(0).integers(0, 15, feats.shape[:2])
-    batch = Batch(*(torch.from_numpy(a) for a in (feats, actions, np.zeros(feats.shape[:2], np.float32), feats)))
     losses = {}
     for gate, in_formation in ((float(gap_error_cm.max()) + 1.0, "nothing"), (float(gap_error_cm.max()) + 1.0, "speed"),
                                (0.0, "nothing")):  # fmt: skip

@@ -125,12 +125,13 @@ class ValueBased(Algorithm):
         gapped = gap_error_cm > self.config.teacher_gate_cm
         # d_ij, d_ik as observed: exact unless the gap error was clipped (beyond 100 cm), past any gate anyway
         crowded = torch.from_numpy(obs[..., 3:5].min(axis=-1) < self.config.teacher_close_cm)
-        if self.config.teacher_close_teaches == "speed":
-            loss = shortfall * gapped + self._speed_shortfall(q_all, taught) * (crowded & ~gapped)
-        else:
-            loss = shortfall * (gapped | crowded)
-        if self.config.teacher_in_formation == "speed":
-            loss = loss + self._speed_shortfall(q_all, taught) * ~(gapped | crowded)
+        close_speed = self.config.teacher_close_teaches == "speed"
+        formation_speed = self.config.teacher_in_formation == "speed"
+        whole_action = gapped if close_speed else gapped | crowded
+        loss = shortfall * whole_action
+        if close_speed or formation_speed:  # the others, crowded or (formation_speed) all, are taught the speed alone
+            speed_only = ~whole_action if formation_speed else crowded & ~gapped
+            loss = loss + self._speed_shortfall(q_all, taught) * speed_only
         return loss.sum() / shortfall.numel()
 
     def _speed_shortfall(self, q_all: torch.Tensor, taught: torch.Tensor) -> torch.Tensor:
