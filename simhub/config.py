@@ -126,6 +126,10 @@ class TaskConfig:
     """delta of a Huber gap term (0: the paper's |d_ij - d_hat_ij|): a gap error g costs g^2 / (2 delta) within delta
     and |g| - delta / 2 beyond, so an error inside the noise costs next to nothing and the reward stops paying to
     chase it, while a large one costs what it always did (err_f, the metric, is a squared error)."""
+    gap_dead_band_cm: float = 0.0
+    """delta of a dead band in the gap term (0: none): a gap error g costs max(0, |g| - delta), applied before the
+    Huber term, so an error no larger than the band pays nothing to chase, as the classical controller's dead band
+    lets it be; with an effort term the middle speed is then the only best action inside the band."""
     effort_weight: float = 0.0
     """k of the effort term r_i -= k |speed level - middle| per step, cm (0: the paper's reward): the low and the
     high speed cost k each, so the middle speed is kept unless leaving it buys more than k of the other terms."""
@@ -183,6 +187,7 @@ class TaskConfig:
         require_positive("proximity_cm", self.proximity_cm)
         require_non_negative("effort_weight", self.effort_weight)
         require_non_negative("gap_huber_cm", self.gap_huber_cm)
+        require_non_negative("gap_dead_band_cm", self.gap_dead_band_cm)
         for name in ("pair_arcs_fraction", "wide_start_fraction", "bunched_start_fraction", "unordered_start_fraction"):
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:

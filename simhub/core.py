@@ -387,7 +387,8 @@ class Pool:
         if self.task.reward_from == "true":
             planes = (self.reward_observer or self.observer).observe_planes(poses)[0]
         task = self.task
-        r = reward_of_planes(planes, task.tracking_weight, task.proximity_weight, task.proximity_cm, task.gap_huber_cm)
+        r = reward_of_planes(planes, task.tracking_weight, task.proximity_weight, task.proximity_cm, task.gap_huber_cm,
+                             task.gap_dead_band_cm)  # fmt: skip
         if task.effort_weight:  # the low and high speed levels cost k, the middle one and STOP nothing
             r -= task.effort_weight * np.where(a == STOP, 0, np.abs(a // len(TURNS) - MIDDLE_SPEED))
         return StepResult(self.obs, r, self.step_count >= task.episode_steps)

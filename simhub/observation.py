@@ -298,15 +298,19 @@ def reward_of_planes(
     proximity_weight: float = 0.0,
     proximity_cm: float = 14.0,
     gap_huber_cm: float = 0.0,
+    gap_dead_band_cm: float = 0.0,
 ) -> np.ndarray:
     """`reward` from observations as planes (11, ...), as `FormationObserver.observe_planes` gives them.
 
     proximity_weight > 0 adds the crowding term -c sum_j max(0, min(proximity_cm, d_hat_ij) - d_ij): a
     neighbour closer than both its target distance and proximity_cm costs more than one as far beyond it
     (simhub.TaskConfig; the paper's reward is c = 0). gap_huber_cm = delta > 0 charges each gap error g as
-    g^2 / (2 delta) within delta and |g| - delta / 2 beyond (the paper: |g|).
+    g^2 / (2 delta) within delta and |g| - delta / 2 beyond (the paper: |g|); gap_dead_band_cm = b > 0 first
+    charges max(0, |g| - b).
     """
     gaps = np.abs(planes[3:5] - planes[9:11])
+    if gap_dead_band_cm:
+        gaps = np.maximum(gaps - gap_dead_band_cm, 0.0)
     if gap_huber_cm:
         gaps = np.where(gaps <= gap_huber_cm, gaps * gaps / (2.0 * gap_huber_cm), gaps - gap_huber_cm / 2.0)
     r = -tracking_weight * np.abs(planes[2]) - gaps[0] - gaps[1]

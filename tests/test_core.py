@@ -153,6 +153,17 @@ def test_the_huber_gap_term_is_square_within_delta_and_the_papers_beyond():
         TaskConfig(gap_huber_cm=-1.0)
 
 
+def test_the_dead_band_gap_term_charges_nothing_within_the_band_and_the_excess_beyond():
+    from simhub.observation import reward_of_planes
+
+    obs = np.zeros(11)
+    obs[3], obs[4], obs[9], obs[10] = 52.0, 40.0, 50.0, 50.0  # gap errors 2 (within 3) and 10 (beyond)
+    assert reward_of_planes(obs, 1.0, gap_dead_band_cm=3.0) == pytest.approx(-7.0)
+    assert reward_of_planes(obs, 1.0, gap_huber_cm=2.0, gap_dead_band_cm=3.0) == pytest.approx(-6.0)
+    with pytest.raises(ShoalError, match="gap_dead_band_cm must be"):
+        TaskConfig(gap_dead_band_cm=-0.5)
+
+
 def test_the_pool_pays_the_crowding_term_its_task_names():
     formation = Formation.make(3, 80.0)
     rewards = []

@@ -96,6 +96,8 @@ class TrainSettings:
     gap_huber_cm: float = 0.0
     """delta of the Huber gap term: gap errors within delta cost g^2 / (2 delta), beyond |g| - delta / 2
     (simhub.TaskConfig; 0: the paper's |g|)."""
+    gap_dead_band_cm: float = 0.0
+    """b of a dead band in the gap term: gap errors within b cost nothing, beyond |g| - b (TaskConfig; 0: none)."""
     effort_weight: float = 0.0
     """k of the effort term: the low and the high speed level cost k cm of reward a step (simhub.TaskConfig; 0: off)."""
     stream_rule: str = "mean"
@@ -322,6 +324,7 @@ class TrainSettings:
             proximity_cm=self.proximity_cm,
             effort_weight=self.effort_weight,
             gap_huber_cm=self.gap_huber_cm,
+            gap_dead_band_cm=self.gap_dead_band_cm,
             episode_steps=self.episode_steps,
             min_arc_rad=math.radians(self.min_arc_deg),
             pair_arcs_fraction=self.pair_arcs_fraction,

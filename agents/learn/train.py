@@ -70,7 +70,7 @@ def _epsilon(config, env_steps: int, total_env_steps: int) -> float:
 RESUME_KEYS = (
     "algo", "n_fish", "mixed_fish", "seed", "n_envs", "slot_sampling", "dynamics", "reward_from", "obs_smoothing",
     "action_repeat", "tracking_weight", "proximity_weight", "proximity_cm", "effort_weight", "gap_huber_cm",
-    "stream_rule", "episode_steps", "neighbours", "reward_neighbours",
+    "gap_dead_band_cm", "stream_rule", "episode_steps", "neighbours", "reward_neighbours",
 )  # fmt: skip
 
 
