@@ -176,6 +176,18 @@ def test_the_pool_pays_the_crowding_term_its_task_names():
     assert rewards[1][0, 2] == rewards[0][0, 2]  # the far one does not
 
 
+def test_the_pool_pays_the_dead_band_its_task_names():
+    formation = Formation.make(3, 80.0)
+    rewards = []
+    for band in (0.0, 4.0):
+        pool = Pool(3, seed=0, formation=formation, task=TaskConfig(gap_dead_band_cm=band, reward_from="true"))
+        pool.reset()
+        rewards.append(pool.step(np.zeros((1, 3), np.int64)).reward)
+    # each fish has two gaps: the band takes up to 4 cm off each, never more, and never makes a reward worse
+    gain = rewards[1] - rewards[0]
+    assert (gain > 0.0).all() and (gain <= 8.0 + 1e-9).all()
+
+
 def test_the_effort_term_charges_the_low_and_high_speeds_alike_and_nothing_else():
     formation = Formation.make(3, 80.0)
     actions = np.array([[2, 7, 12]], np.int64)  # straight at the low, middle and high speed
