@@ -19,7 +19,7 @@ from typing import ClassVar
 import numpy as np
 
 from simhub.actions import DELTA_ALPHA_TABLE_RAD, DELTA_P_CM, TURNS, heading_change_rad
-from simhub.errors import require_positive
+from simhub.errors import ShoalError, require_positive
 
 
 @dataclass(frozen=True)
@@ -32,6 +32,9 @@ class ClassicalController:
     """Multiplies the pure-pursuit curvature."""
     spacing_band_cm: float = 3.0
     """Half-width of the spacing error band in which the middle speed is kept."""
+    band_speed_level: int = 1
+    """The speed level kept inside the band: 1, the middle (the law); 0 or 2 only to measure what the middle level
+    buys (benchmarks/speed_in_formation.py --band-level)."""
     ahead_gain: float = 3.0
     """g in w_ij = clip(g cos phi_ij, -1, 1): how sharply 'ahead' and 'behind' are told apart."""
     left_turn_negative: bool = True
@@ -44,6 +47,8 @@ class ClassicalController:
         require_positive("pursuit_gain", self.pursuit_gain)
         require_positive("spacing_band_cm", self.spacing_band_cm)
         require_positive("ahead_gain", self.ahead_gain)
+        if self.band_speed_level not in (0, 1, 2):
+            raise ShoalError(f"band_speed_level must be 0, 1 or 2 (low, middle, high), got {self.band_speed_level!r}")
 
     @property
     def name(self) -> str:
@@ -65,7 +70,8 @@ class ClassicalController:
         obs = np.asarray(obs, dtype=float)
         n_turns = len(TURNS)
         spacing_error = self.spacing_error_cm(obs)
-        speed = np.where(spacing_error > self.spacing_band_cm, 2, np.where(spacing_error < -self.spacing_band_cm, 0, 1))
+        band = self.spacing_band_cm
+        speed = np.where(spacing_error > band, 2, np.where(spacing_error < -band, 0, self.band_speed_level))
 
         curvature = self.pursuit_gain * 2.0 * np.sin(obs[..., 1]) / self.perceptual_radius_cm
         options = speed[..., None] * n_turns + np.arange(n_turns)

@@ -2,6 +2,7 @@
 
     python benchmarks/speed_in_formation.py --policy classical default --fish 10 --episodes 10 --seed 20000
     python benchmarks/speed_in_formation.py --policy runs/c2vdn/policy.npz --override-gate 8 --episodes 30
+    python benchmarks/speed_in_formation.py --policy classical --band-level high --episodes 30
 
 Each episode runs --fish fish on R_C = --radius for 1500 steps. Over the steady window (the second half) every
 fish's spacing error e_i (the classical controller's: sum_j w_ij (d_ij - d_hat_ij), w_ij = +1 for a neighbour ahead,
@@ -9,7 +10,9 @@ fish's spacing error e_i (the classical controller's: sum_j w_ij (d_ij - d_hat_i
 policy picks in each bin. The classical law keeps the middle level for |e_i| <= 3 cm. `--override-gate G` also runs
 each learned policy with its speed level replaced by the classical controller's for fish whose observed gap error is
 at most G cm (its own best turn at that level), and reports both steady errors: what the speed choice in formation
-costs the spacing (docs/learning.md, "The speed in formation").
+costs the spacing (docs/learning.md, "The speed in formation"). `--band-level L` runs the classical controller as a
+further policy with L in place of the middle level inside its band (its turn rule unchanged): what the middle level
+buys the hand-written law, on the circle and in the spacing.
 """
 
 from __future__ import annotations
@@ -99,17 +102,25 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--seed", type=int, default=20000, help="first episode's seed (selection seeds by default)")
     parser.add_argument("--override-gate", type=float, default=None, metavar="CM")
+    parser.add_argument("--band-level", choices=("low", "high"), help="the classical law with it in its band")
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
+    policies = {name: load_policy(name) for name in args.policy}
+    if args.band_level:
+        level = SPEED_LEVELS.index(args.band_level)
+        policies[f"classical, {args.band_level} in its band"] = ClassicalController(band_speed_level=level)
     out = {"fish": args.fish, "radius_cm": args.radius, "episodes": args.episodes, "seed": args.seed, "policies": {}}
-    for name in tqdm(args.policy, desc="policies"):
-        policy = load_policy(name)
+    for name, policy in tqdm(policies.items(), desc="policies"):
         row = speed_shares(policy, args.fish, args.radius, args.episodes, args.seed)
         tqdm.write(f"== {name}: mean speed level {row['mean_level']:.3f} (0 low, 1 middle, 2 high)")
         for b in row["bins"]:
             low, mid, high = b["levels"]
             tqdm.write(f"  e_i in [{b['from_cm']:5.0f}, {b['to_cm']:4.0f}) cm: {b['share']:5.1%} of steps, "
                        f"low / middle / high {low:.2f} / {mid:.2f} / {high:.2f}")  # fmt: skip
+        if isinstance(policy, ClassicalController):
+            steady = evaluate(policy, name, [args.fish], args.radius, args.episodes, args.seed, STEPS)[1]
+            row["err_t"], row["err_f"] = steady["err_t"], steady["err_f"]
+            tqdm.write(f"  steady err_t {steady['err_t']:.2f}  err_f {steady['err_f']:.2f} cm^2")
         if args.override_gate is not None and hasattr(policy, "q_values"):
             for label, p in (
                 ("own", policy),

@@ -59,3 +59,18 @@ def test_unknown_policy_names_are_refused():
     message = "policy must be one of classical, default, mixed, explore or a policy file, got 'c3vdn'"
     with pytest.raises(ShoalError, match=message):
         load_policy("c3vdn")
+
+
+def test_the_band_level_replaces_the_middle_speed_inside_the_band_and_nothing_else():
+    from simhub import Pool
+    from simhub.actions import TURNS
+
+    law, high = ClassicalController(), ClassicalController(band_speed_level=2)
+    obs = Pool(10, n_envs=32, seed=5).reset()
+    inside = np.abs(law.spacing_error_cm(obs)) <= law.spacing_band_cm
+    assert inside.any() and (~inside).any()
+    a, b = law.act(obs), high.act(obs)
+    assert np.array_equal(a[~inside], b[~inside])
+    assert (a[inside] // len(TURNS) == 1).all() and (b[inside] // len(TURNS) == 2).all()
+    with pytest.raises(ShoalError, match="band_speed_level must be 0, 1 or 2"):
+        ClassicalController(band_speed_level=3)
