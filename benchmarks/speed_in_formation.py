@@ -10,9 +10,11 @@ fish's spacing error e_i (the classical controller's: sum_j w_ij (d_ij - d_hat_i
 policy picks in each bin. The classical law keeps the middle level for |e_i| <= 3 cm. `--override-gate G` also runs
 each learned policy with its speed level replaced by the classical controller's for fish whose observed gap error is
 at most G cm (its own best turn at that level), and reports both steady errors: what the speed choice in formation
-costs the spacing (docs/learning.md, "The speed in formation"). `--band-level L` runs the classical controller as a
-further policy with L in place of the middle level inside its band (its turn rule unchanged): what the middle level
-buys the hand-written law, on the circle and in the spacing.
+costs the spacing (docs/learning.md, "The speed in formation"). For a learned policy each bin also gives the
+median of how far the middle level's best Q value falls below the best action's, beside the median span between the
+three levels' best values (policy units: scaled reward): whether the middle level is a near miss or a low one.
+`--band-level L` runs the classical controller as a further policy with L in place of the middle level inside its
+band (its turn rule unchanged): what the middle level buys the hand-written law, on the circle and in the spacing.
 """
 
 from __future__ import annotations
@@ -83,14 +85,23 @@ def speed_shares(policy, n_fish: int, radius_cm: float, episodes: int, seed: int
     recorded = Recorded(policy)
     run_episodes(recorded, n_fish, STEPS, episodes=episodes, seed=seed, radius_cm=radius_cm)
     steady = slice(STEPS // 2, STEPS)
-    error = CLASSICAL.spacing_error_cm(np.stack(recorded.obs[steady])).ravel()
+    obs = np.stack(recorded.obs[steady]).reshape(-1, 11)
+    error = CLASSICAL.spacing_error_cm(obs)
     level = (np.stack(recorded.actions[steady]) // len(TURNS)).ravel()
+    shortfall = None
+    if hasattr(policy, "q_values"):  # how far the middle level's best value falls short of the best action's
+        best_per_level = policy.q_values(obs).reshape(len(obs), len(SPEED_LEVELS), len(TURNS)).max(axis=-1)
+        shortfall = best_per_level.max(axis=-1) - best_per_level[:, 1]
+        spread = best_per_level.max(axis=-1) - best_per_level.min(axis=-1)
     which = np.digitize(error, BINS_CM[1:-1])
     rows = []
     for b in range(len(BINS_CM) - 1):
         inside = which == b
         shares = [float(np.mean(level[inside] == k)) if inside.any() else 0.0 for k in range(len(SPEED_LEVELS))]
         rows.append({"from_cm": BINS_CM[b], "to_cm": BINS_CM[b + 1], "share": float(inside.mean()), "levels": shares})
+        if shortfall is not None and inside.any():
+            rows[-1]["middle_shortfall_median"] = float(np.median(shortfall[inside]))
+            rows[-1]["level_spread_median"] = float(np.median(spread[inside]))
     return {"mean_level": float(level.mean()), "bins": rows}
 
 
@@ -115,8 +126,12 @@ def main() -> None:
         tqdm.write(f"== {name}: mean speed level {row['mean_level']:.3f} (0 low, 1 middle, 2 high)")
         for b in row["bins"]:
             low, mid, high = b["levels"]
+            values = ""
+            if "middle_shortfall_median" in b:
+                values = (f"; the middle level's best value {b['middle_shortfall_median']:.3f} under the best "
+                          f"action's (levels span {b['level_spread_median']:.3f})")  # fmt: skip
             tqdm.write(f"  e_i in [{b['from_cm']:5.0f}, {b['to_cm']:4.0f}) cm: {b['share']:5.1%} of steps, "
-                       f"low / middle / high {low:.2f} / {mid:.2f} / {high:.2f}")  # fmt: skip
+                       f"low / middle / high {low:.2f} / {mid:.2f} / {high:.2f}{values}")  # fmt: skip
         if isinstance(policy, ClassicalController):
             steady = evaluate(policy, name, [args.fish], args.radius, args.episodes, args.seed, STEPS)[1]
             row["err_t"], row["err_f"] = steady["err_t"], steady["err_f"]

@@ -38,3 +38,13 @@ def test_the_override_takes_the_laws_speed_within_the_gate_and_the_policy_beyond
     assert np.array_equal(best_at_level, np.where(same_level, q, -np.inf).max(axis=-1))  # its own best turn there
     never = speed_in_formation.ClassicalSpeedInFormation(policy, gate_cm=-1.0).act(obs)
     assert np.array_equal(never, policy.act(obs))
+
+
+def test_a_learned_policys_bins_give_the_middle_levels_shortfall_within_the_levels_span():
+    row = speed_in_formation.speed_shares(load_policy("default"), 4, 80.0, 1, 20000)
+    filled = [b for b in row["bins"] if b["share"]]
+    assert filled and all("middle_shortfall_median" in b for b in filled)
+    for b in filled:
+        assert 0.0 <= b["middle_shortfall_median"] <= b["level_spread_median"] + 1e-12
+    classical = speed_in_formation.speed_shares(load_policy("classical"), 4, 80.0, 1, 20000)
+    assert not any("middle_shortfall_median" in b for b in classical["bins"])  # no values to read
