@@ -12,7 +12,8 @@ each learned policy with its speed level replaced by the classical controller's 
 at most G cm (its own best turn at that level), and reports both steady errors: what the speed choice in formation
 costs the spacing (docs/learning.md, "The speed in formation"). For a learned policy each bin also gives the
 median of how far the middle level's best Q value falls below the best action's, beside the median span between the
-three levels' best values (policy units: scaled reward): whether the middle level is a near miss or a low one.
+three levels' best values (policy units: scaled reward): whether the middle level is a near miss or a low one; and
+for a file whose fish act on the mean of its streams, each stream alone over the steps with |e_i| under 1 cm.
 `--band-level L` runs the classical controller as a further policy with L in place of the middle level inside its
 band (its turn rule unchanged): what the middle level buys the hand-written law, on the circle and in the spacing.
 """
@@ -29,6 +30,7 @@ from tqdm import tqdm
 from agents import load_policy
 from agents.classical import ClassicalController
 from agents.evaluate import evaluate
+from agents.policy_file import NumpyPolicy
 from simhub.actions import SPEED_LEVELS, TURNS
 from simhub.episode import run_episodes
 
@@ -102,7 +104,27 @@ def speed_shares(policy, n_fish: int, radius_cm: float, episodes: int, seed: int
         if shortfall is not None and inside.any():
             rows[-1]["middle_shortfall_median"] = float(np.median(shortfall[inside]))
             rows[-1]["level_spread_median"] = float(np.median(spread[inside]))
-    return {"mean_level": float(level.mean()), "bins": rows}
+    out = {"mean_level": float(level.mean()), "bins": rows}
+    if isinstance(policy, NumpyPolicy) and policy.stream_rule == "mean":
+        out["streams_in_formation"] = streams_in_formation(policy, obs[np.abs(error) < 1.0])
+    return out
+
+
+def streams_in_formation(policy: NumpyPolicy, obs: np.ndarray) -> list[dict]:
+    """Each stream of a 'mean'-rule file on its own, over observations (M, 11): the levels its best action takes and
+    the median shortfall of its middle level (the file's fish act on the streams' mean)."""
+    one_stream = NumpyPolicy(policy.weights, {**policy.meta, "stream_rule": "mod"})
+    rows = []
+    for j in range(policy.weights.n_streams):
+        q = one_stream.q_values(obs[:, None, :], fish_ids=[j])[:, 0]
+        best_per_level = q.reshape(len(obs), len(SPEED_LEVELS), len(TURNS)).max(axis=-1)
+        picked = best_per_level.argmax(axis=-1)
+        rows.append({
+            "stream": j,
+            "levels": [float(np.mean(picked == k)) for k in range(len(SPEED_LEVELS))],
+            "middle_shortfall_median": float(np.median(best_per_level.max(axis=-1) - best_per_level[:, 1])),
+        })  # fmt: skip
+    return rows
 
 
 def main() -> None:
@@ -132,6 +154,10 @@ def main() -> None:
                           f"action's (levels span {b['level_spread_median']:.3f})")  # fmt: skip
             tqdm.write(f"  e_i in [{b['from_cm']:5.0f}, {b['to_cm']:4.0f}) cm: {b['share']:5.1%} of steps, "
                        f"low / middle / high {low:.2f} / {mid:.2f} / {high:.2f}{values}")  # fmt: skip
+        for r in row.get("streams_in_formation", []):
+            low, mid, high = r["levels"]
+            tqdm.write(f"  stream {r['stream']} alone, |e_i| < 1 cm: low / middle / high {low:.2f} / {mid:.2f} / "
+                       f"{high:.2f}; its middle level {r['middle_shortfall_median']:.3f} under its best")  # fmt: skip
         if isinstance(policy, ClassicalController):
             steady = evaluate(policy, name, [args.fish], args.radius, args.episodes, args.seed, STEPS)[1]
             row["err_t"], row["err_f"] = steady["err_t"], steady["err_f"]

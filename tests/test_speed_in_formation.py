@@ -46,5 +46,9 @@ def test_a_learned_policys_bins_give_the_middle_levels_shortfall_within_the_leve
     assert filled and all("middle_shortfall_median" in b for b in filled)
     for b in filled:
         assert 0.0 <= b["middle_shortfall_median"] <= b["level_spread_median"] + 1e-12
+    streams = row["streams_in_formation"]  # the default's fish act on the mean of its six streams
+    assert [r["stream"] for r in streams] == list(range(load_policy("default").weights.n_streams))
+    assert all(abs(sum(r["levels"]) - 1.0) < 1e-9 and r["middle_shortfall_median"] >= 0.0 for r in streams)
     classical = speed_in_formation.speed_shares(load_policy("classical"), 4, 80.0, 1, 20000)
     assert not any("middle_shortfall_median" in b for b in classical["bins"])  # no values to read
+    assert "streams_in_formation" not in classical
