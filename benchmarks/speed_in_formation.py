@@ -82,6 +82,11 @@ class Recorded:
         return action
 
 
+def best_per_level(q: np.ndarray) -> np.ndarray:
+    """(M, 3): each speed level's best value among Q values (M, 15)."""
+    return q.reshape(len(q), len(SPEED_LEVELS), len(TURNS)).max(axis=-1)
+
+
 def speed_shares(policy, n_fish: int, radius_cm: float, episodes: int, seed: int) -> dict:
     """Per spacing-error bin: its share of the steady steps and the low / middle / high shares picked there."""
     recorded = Recorded(policy)
@@ -92,9 +97,9 @@ def speed_shares(policy, n_fish: int, radius_cm: float, episodes: int, seed: int
     level = (np.stack(recorded.actions[steady]) // len(TURNS)).ravel()
     shortfall = None
     if hasattr(policy, "q_values"):  # how far the middle level's best value falls short of the best action's
-        best_per_level = policy.q_values(obs).reshape(len(obs), len(SPEED_LEVELS), len(TURNS)).max(axis=-1)
-        shortfall = best_per_level.max(axis=-1) - best_per_level[:, 1]
-        spread = best_per_level.max(axis=-1) - best_per_level.min(axis=-1)
+        best = best_per_level(policy.q_values(obs))
+        shortfall = best.max(axis=-1) - best[:, 1]
+        spread = best.max(axis=-1) - best.min(axis=-1)
     which = np.digitize(error, BINS_CM[1:-1])
     rows = []
     for b in range(len(BINS_CM) - 1):
@@ -116,13 +121,12 @@ def streams_in_formation(policy: NumpyPolicy, obs: np.ndarray) -> list[dict]:
     one_stream = NumpyPolicy(policy.weights, {**policy.meta, "stream_rule": "mod"})
     rows = []
     for j in range(policy.weights.n_streams):
-        q = one_stream.q_values(obs[:, None, :], fish_ids=[j])[:, 0]
-        best_per_level = q.reshape(len(obs), len(SPEED_LEVELS), len(TURNS)).max(axis=-1)
-        picked = best_per_level.argmax(axis=-1)
+        best = best_per_level(one_stream.q_values(obs[:, None, :], fish_ids=[j])[:, 0])
+        picked = best.argmax(axis=-1)
         rows.append({
             "stream": j,
             "levels": [float(np.mean(picked == k)) for k in range(len(SPEED_LEVELS))],
-            "middle_shortfall_median": float(np.median(best_per_level.max(axis=-1) - best_per_level[:, 1])),
+            "middle_shortfall_median": float(np.median(best.max(axis=-1) - best[:, 1])),
         })  # fmt: skip
     return rows
 

@@ -127,7 +127,7 @@ class TaskConfig:
     and |g| - delta / 2 beyond, so an error inside the noise costs next to nothing and the reward stops paying to
     chase it, while a large one costs what it always did (err_f, the metric, is a squared error)."""
     gap_dead_band_cm: float = 0.0
-    """delta of a dead band in the gap term (0: none): a gap error g costs max(0, |g| - delta), applied before the
+    """b of a dead band in the gap term (0: none): a gap error g costs max(0, |g| - b), applied before the
     Huber term, so an error no larger than the band pays nothing to chase, as the classical controller's dead band
     lets it be; with an effort term the middle speed is then the only best action inside the band."""
     effort_weight: float = 0.0

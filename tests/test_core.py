@@ -164,25 +164,29 @@ def test_the_dead_band_gap_term_charges_nothing_within_the_band_and_the_excess_b
         TaskConfig(gap_dead_band_cm=-0.5)
 
 
-def test_the_pool_pays_the_crowding_term_its_task_names():
-    formation = Formation.make(3, 80.0)
+def _first_step_rewards(tasks: list[TaskConfig], actions=None, xy_cm=None) -> list[np.ndarray]:
+    """The first step's rewards of a 3-fish pool on R_C = 80 (seed 0) under each task: the same start, the same
+    actions (straight at the low level unless given), the fish put at xy_cm (1, 3, 2) if given."""
+    actions = np.zeros((1, 3), np.int64) if actions is None else actions
     rewards = []
-    for weight in (0.0, 5.0):
-        pool = Pool(3, seed=0, formation=formation, task=TaskConfig(proximity_weight=weight, reward_from="true"))
+    for task in tasks:
+        pool = Pool(3, seed=0, formation=Formation.make(3, 80.0), task=task)
         pool.reset()
-        pool.set_poses(np.array([[[150.0, 20.0], [156.0, 20.0], [150.0, 180.0]]]), np.zeros((1, 3)))
-        rewards.append(pool.step(np.zeros((1, 3), np.int64)).reward)
+        if xy_cm is not None:
+            pool.set_poses(np.asarray(xy_cm), np.zeros((1, 3)))
+        rewards.append(pool.step(actions).reward)
+    return rewards
+
+
+def test_the_pool_pays_the_crowding_term_its_task_names():
+    tasks = [TaskConfig(proximity_weight=weight, reward_from="true") for weight in (0.0, 5.0)]
+    rewards = _first_step_rewards(tasks, xy_cm=[[[150.0, 20.0], [156.0, 20.0], [150.0, 180.0]]])
     assert (rewards[1][0, :2] < rewards[0][0, :2] - 1.0).all()  # the two close fish pay
     assert rewards[1][0, 2] == rewards[0][0, 2]  # the far one does not
 
 
 def test_the_pool_pays_the_dead_band_its_task_names():
-    formation = Formation.make(3, 80.0)
-    rewards = []
-    for band in (0.0, 4.0):
-        pool = Pool(3, seed=0, formation=formation, task=TaskConfig(gap_dead_band_cm=band, reward_from="true"))
-        pool.reset()
-        rewards.append(pool.step(np.zeros((1, 3), np.int64)).reward)
+    rewards = _first_step_rewards([TaskConfig(gap_dead_band_cm=band, reward_from="true") for band in (0.0, 4.0)])
     # each fish has two gaps: the band takes up to 4 cm off each, never more, and never makes a reward worse
     gain = rewards[1] - rewards[0]
     assert (gain > 0.0).all() and (gain <= 8.0 + 1e-9).all()
@@ -191,11 +195,7 @@ def test_the_pool_pays_the_dead_band_its_task_names():
 def test_the_effort_term_charges_the_low_and_high_speeds_alike_and_nothing_else():
     formation = Formation.make(3, 80.0)
     actions = np.array([[2, 7, 12]], np.int64)  # straight at the low, middle and high speed
-    rewards = []
-    for weight in (0.0, 1.5):
-        pool = Pool(3, seed=0, formation=formation, task=TaskConfig(effort_weight=weight))
-        pool.reset()
-        rewards.append(pool.step(actions).reward)
+    rewards = _first_step_rewards([TaskConfig(effort_weight=weight) for weight in (0.0, 1.5)], actions)
     np.testing.assert_array_equal(rewards[0] - rewards[1], [[1.5, 0.0, 1.5]])
     pool = Pool(3, seed=0, formation=formation, task=TaskConfig(effort_weight=1.5))
     pool.reset()
