@@ -340,12 +340,12 @@ def test_the_teacher_term_pulls_the_greedy_actions_toward_the_classical_controll
     assert agreement[10.0] > 0.75 > agreement[0.0] + 0.5, agreement
 
 
-def _teacher_batch():
+def _teacher_batch(n_envs: int = 64):
     """(features, the c2vdn class, a batch of them with random actions and no reward): the teacher gate's tests."""
     from agents.learn.algorithms import algorithm_class
     from agents.learn.common import Batch
 
-    feats = features(Pool(3, n_envs=64, seed=9).reset())
+    feats = features(Pool(3, n_envs=n_envs, seed=9).reset())
     actions = np.random.default_rng(0).integers(0, 15, feats.shape[:2])
     batch = Batch(*(torch.from_numpy(a) for a in (feats, actions, np.zeros(feats.shape[:2], np.float32), feats)))
     return feats, algorithm_class("c2vdn"), batch
@@ -377,6 +377,43 @@ def test_the_teacher_teaches_a_crowded_agent_under_the_gate_when_told_to():
                               teacher_close_teaches="speed")  # fmt: skip
     speed_only = cls(3, N_FEATURES, config, seed=0).update(batch)["teacher_loss"]
     assert 0.0 < speed_only < everyone  # the best action at the law's speed is never further off than the law's own
+
+
+def test_the_ordinal_margin_grows_with_the_speed_levels_between_an_action_and_the_teachers():
+    from agents.learn.value_based import teacher_margins
+
+    taught = torch.tensor([12, 2, 7])  # high straight, low straight, middle straight
+    flat, ordinal = (teacher_margins(taught, 0.5, rule) for rule in ("flat", "ordinal"))
+    assert torch.equal(flat.sum(dim=-1), torch.full((3,), 7.0))  # 0.5 for each of the 14 others
+    assert ordinal[0].tolist() == [1.0] * 5 + [0.5] * 7 + [0.0] + [0.5] * 2
+    assert ordinal[1].tolist() == [0.5] * 2 + [0.0] + [0.5] * 7 + [1.0] * 5
+    assert ordinal[2].tolist() == flat[2].tolist()  # the middle level is one level from either other
+    _, cls, _ = _teacher_batch()
+    q = torch.tensor([[0.0] * 5 + [0.9] * 5 + [1.0] * 5])  # the levels' best values 0, 0.9, 1.0; the law's: low
+    shortfall = {rule: cls(3, N_FEATURES, cls.config_class(teacher_margin=0.5, teacher_margin_rule=rule), seed=0)
+                 ._speed_shortfall(q, torch.tensor([2])).item() for rule in ("flat", "ordinal")}  # fmt: skip
+    assert shortfall == pytest.approx({"flat": 1.5, "ordinal": 2.0})  # the high level is two from the low one
+
+
+def test_the_flat_margin_pushes_the_middle_level_lowest_past_the_gate_and_the_ordinal_one_does_not():
+    from agents.classical import ClassicalController
+    from agents.features import observation_of
+
+    feats, cls, batch = _teacher_batch(n_envs=256)
+    past_gate = np.abs(feats[..., 3:5]).max(axis=-1) * 10.0 > 8.0
+    levels = ClassicalController().act(observation_of(feats))[past_gate] // 5
+    assert np.mean(levels != 1) > 0.9  # past the gate the law picks the low or the high level
+    lowest_middle = {}
+    for rule in ("flat", "ordinal"):
+        config = cls.config_class(teacher_weight=10.0, teacher_gate_cm=8.0, teacher_margin_rule=rule)
+        algo = cls(3, N_FEATURES, config, seed=0)
+        for _ in range(150):
+            algo.update(batch)
+        with torch.no_grad():
+            q = algo.q_values(algo.online, torch.from_numpy(feats)).numpy()
+        best_per_level = q.reshape(*q.shape[:2], 3, 5).max(axis=-1)[past_gate]
+        lowest_middle[rule] = float(np.mean(best_per_level.argmin(axis=-1) == 1))
+    assert lowest_middle["flat"] > 0.5 > 0.15 > lowest_middle["ordinal"], lowest_middle
 
 
 def test_the_teacher_teaches_agents_in_formation_their_speed_when_told_to():

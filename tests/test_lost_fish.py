@@ -69,14 +69,17 @@ def test_a_swapped_four_fish_group_that_rode_out_of_the_circle_stays_on_it_with_
 
 SHORT_RECIPE = Path(__file__).resolve().parents[1] / "docs/runtime/short-recipe-seed7-2026-12-24.npz"
 """`shoal train --algo c2vdn --seed 7` with the 13-minute recipe of 2026-12-24 (docs/learning.md)."""
+ORDINAL_RECIPE = SHORT_RECIPE.with_name("ordinal-recipe-seed7-2026-12-25.npz")
+"""The same command with the taught stage's ordinal margin (2026-12-25): the same first stage, and it keeps the order
+(seeds 8-10 of that recipe still swap this pair: docs/benchmarks.md, "The ordinal margin in the taught stage")."""
 
 
 def test_a_ten_fish_pair_that_swaps_while_the_ring_forms_stays_swapped_with_the_13_minute_recipe():
     """Fresh seed 60049 (docs/learning.md, "A recipe in 15 minutes"): fish 8 and 9 change places in the first 100
     steps under the recipe's policies and ride swapped to the end, which carries their 10-fish err_f mean above the
-    classical controller's; the classical controller and the shipped default keep the order."""
+    classical controller's; the classical controller, the shipped default and seed 7 of the ordinal margin keep it."""
     short = run_episode(load_policy(SHORT_RECIPE), 10, 1500, seed=60049, radius_cm=80.0)
     assert misordered_fish(short) >= 2 and short.rows()[1]["err_f"] > 100 and short.lost_fish() == 0
-    for name in ("classical", "default"):
+    for name in ("classical", "default", str(ORDINAL_RECIPE)):
         kept = run_episode(load_policy(name), 10, 1500, seed=60049, radius_cm=80.0)
         assert misordered_fish(kept) == 0 and kept.rows()[1]["err_f"] < 25, name

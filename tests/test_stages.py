@@ -94,6 +94,7 @@ def test_the_time_budget_is_split_between_the_stages_by_their_episodes():
                                                        "teacher_close_cm": settings.teach_close_cm,
                                                        "teacher_close_teaches": settings.teach_close_teaches,
                                                        "teacher_in_formation": "nothing",
+                                                       "teacher_margin_rule": settings.teach_margin_rule,
                                                        "epsilon_start": 0.1}  # fmt: skip
 
 
@@ -204,6 +205,39 @@ def test_the_lost_fish_screen_counts_the_episode_that_lost_a_fish():
     # the ensemble screens its candidates one a process (a core each): the counts of this process
     assert _screen_in_parallel(lost_screen, [old, default], at) == {old: 1, default: 0}
     assert lost_screen(old, TrainSettings(screen_episodes=0)) == 0  # no screen: nothing run, every candidate passes
+
+
+def test_shoal_train_says_what_each_screen_found_when_the_whole_merge_is_kept_or_not():
+    from shoal.commands.learn import screen_lines
+
+    merged = ["member0/policy.npz", "member1/policy.npz", "member0/first_stage.npz", "member1/first_stage.npz"]
+    kept = {"whole": {"policy": "whole_merge.npz", "lost": 0, "near_collisions": 30, "classical_near_collisions": 43,
+                      "passed": True}, "merged": merged}  # fmt: skip  # seed 7's OUT/ensemble.json, 2026-12-25
+    assert screen_lines(kept) == [
+        "screen of the whole merge (whole_merge.npz): 0 lost-fish episodes, 30 near-collisions against the classical "
+        "controller's 43: kept", f"merged {', '.join(merged)}"]  # fmt: skip
+    not_kept = {**kept, "whole": {**kept["whole"], "near_collisions": 130, "passed": False}, "episodes": 400,
+                "seed": 31000, "case": "4 fish, R_C 80, 1500 steps", "lost": {"member0/first_stage.npz": 3},
+                "merged": merged[:2]}  # fmt: skip
+    lines = screen_lines(not_kept)
+    assert lines[0].endswith("130 near-collisions against the classical controller's 43: not kept")
+    assert lines[1:] == ["lost-fish screen (400 episodes, 4 fish, R_C 80, 1500 steps, from seed 31000): "
+                         "member0/first_stage.npz 3", "merged member0/policy.npz, member1/policy.npz"]  # fmt: skip
+    assert screen_lines({}) == []
+
+
+def test_the_whole_merge_screen_judges_the_merge_of_every_candidate(tmp_path):
+    from agents.learn.ensemble import _whole_merge_screen
+
+    old = Path(__file__).resolve().parents[1] / "docs/runtime/default-mixed-2026-12-15.npz"
+    at = TrainSettings(select_seed=21057 - SCREEN_SEED_OFFSET, screen_episodes=1, crowd_screen_episodes=0)
+    screen = _whole_merge_screen(at, tmp_path, [old, old])  # it loses a fish there (tests/test_lost_fish.py)
+    assert screen == {"policy": "whole_merge.npz", "lost": 1, "near_collisions": 0, "classical_near_collisions": 0,
+                      "passed": False}  # fmt: skip
+    assert (tmp_path / "whole_merge.npz").exists()
+    assert _whole_merge_screen(TrainSettings(screen_episodes=0, crowd_screen_episodes=0), tmp_path, [old])["passed"]
+    with pytest.raises(ShoalError, match="merge_screen must be one of candidates, whole, got 'all'"):
+        TrainSettings(merge_screen="all")
 
 
 def test_the_near_collision_screen_counts_what_the_protocol_counts():

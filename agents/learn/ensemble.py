@@ -194,6 +194,9 @@ def _merge_candidates(settings: TrainSettings, out: Path, results: list) -> tupl
     if not (settings.merge_first_stages and firsts):
         return taught, {}
     candidates = [*taught, *firsts]
+    whole = _whole_merge_screen(settings, out, candidates) if settings.merge_screen == "whole" else None
+    if whole is not None and whole["passed"]:
+        return candidates, {"whole": whole, "merged": [str(p.relative_to(out)) for p in candidates]}
     lost = _screen_in_parallel(lost_screen, candidates, settings)
     screen = {"episodes": settings.screen_episodes, "seed": settings.select_seed + SCREEN_SEED_OFFSET,
               "case": f"{SCREEN_FISH} fish, R_C {SCREEN_RADIUS_CM:g}, {SCREEN_STEPS} steps",
@@ -203,9 +206,10 @@ def _merge_candidates(settings: TrainSettings, out: Path, results: list) -> tupl
     if settings.crowd_screen_episodes and crowd_candidates:
         from agents.classical import ClassicalController
 
+        known = whole["classical_near_collisions"] if whole is not None else None  # its screen ran the law already
         reference = ClassicalController()
-        near_collisions = _screen_in_parallel(crowd_screen, [reference, *crowd_candidates], settings)
-        classical = near_collisions.pop(reference)
+        near_collisions = _screen_in_parallel(crowd_screen, [reference] * (known is None) + crowd_candidates, settings)
+        classical = near_collisions.pop(reference) if known is None else known
         counts = {"classical": classical, **{str(p.relative_to(out)): n for p, n in near_collisions.items()}}
         screen["crowd"] = {"episodes": settings.crowd_screen_episodes,
                            "seed": settings.select_seed + CROWD_SCREEN_SEED_OFFSET,
@@ -213,7 +217,23 @@ def _merge_candidates(settings: TrainSettings, out: Path, results: list) -> tupl
                            "near_collisions": counts}  # fmt: skip
     merged = screened_merge(taught, firsts, lost, near_collisions, classical)
     screen["merged"] = [str(p.relative_to(out)) for p in merged]
+    if whole is not None:
+        screen["whole"] = whole
     return merged, screen
+
+
+def _whole_merge_screen(settings: TrainSettings, out: Path, candidates: list[Path]) -> dict:
+    """Both screens on the merge of every candidate (OUT/whole_merge.npz): its lost-fish episodes, its near-collisions
+    and the classical controller's, and whether it passed (none lost, no more near-collisions than the law)."""
+    from agents.classical import ClassicalController
+
+    path = save_ensemble(out / "whole_merge.npz", candidates)
+    reference = ClassicalController()
+    lost = lost_screen(path, settings)
+    crowd = _screen_in_parallel(crowd_screen, [reference, path], settings) if settings.crowd_screen_episodes else {}
+    near, classical = crowd.get(path, 0), crowd.get(reference, 0)
+    return {"policy": str(path.relative_to(out)), "lost": lost, "near_collisions": near,
+            "classical_near_collisions": classical, "passed": lost == 0 and near <= classical}  # fmt: skip
 
 
 def _cores_for(jobs: int) -> int:

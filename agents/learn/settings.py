@@ -16,6 +16,11 @@ TEACHER_CLOSE_TEACHES = ("action", "speed")
 """What a crowded agent may be taught (agents.learn.value_based.ValueConfig.teacher_close_teaches)."""
 TEACHER_IN_FORMATION = ("nothing", "speed")
 """What an agent in formation may be taught (agents.learn.value_based.ValueConfig.teacher_in_formation)."""
+TEACHER_MARGIN_RULES = ("flat", "ordinal")
+"""How the teacher's margin grows with the distance between an action and the law's
+(agents.learn.value_based.ValueConfig.teacher_margin_rule)."""
+MERGE_SCREENS = ("candidates", "whole")
+"""What the merge's screens judge (TrainSettings.merge_screen)."""
 MIXED_FISH = 5
 """The recipe's second pool size: 3- and 5-fish rounds in turn (docs/learning.md, "Mixed rounds")."""
 RECIPE_ENSEMBLE = 2
@@ -146,6 +151,10 @@ class TrainSettings:
     teach_in_formation: str = "nothing"
     """The second stage's teacher_in_formation: what agents within the gate are taught, 'nothing' or the classical
     controller's 'speed' level (docs/learning.md, "The speed in formation")."""
+    teach_margin_rule: str = "ordinal"
+    """The second stage's teacher_margin_rule: the large-margin term's m for every other action ('flat', DQfD's) or m
+    per speed level between an action and the law's ('ordinal'; docs/learning.md, "The teacher's margin and the
+    middle level")."""
     teach_epsilon: float = 0.1
     """The second stage's epsilon_start (it decays to epsilon_end over a sixth of its episodes, as the first's)."""
     teach_action_repeat: int | None = None
@@ -168,6 +177,11 @@ class TrainSettings:
     lost fish) when the lost-fish screen finds none: the merge is every candidate the screen passes
     (agents.learn.ensemble.screened_merge; docs/learning.md, "Every member taught, and the screened merge").
     False: the taught policies alone, unscreened."""
+    merge_screen: str = "candidates"
+    """What the screens judge: each 'candidates' alone (a first stage joins the merge only if it passes them), or
+    first the 'whole' merge of every candidate, kept if it passes both screens (no lost fish; no more
+    near-collisions than the classical controller), else the candidates one by one (docs/learning.md, "Screening the
+    whole merge")."""
     screen_episodes: int = 400
     """The lost-fish screen: 4-fish, R_C = 80 episodes of SCREEN_STEPS from select_seed + SCREEN_SEED_OFFSET
     (0: no screen, every candidate merged)."""
@@ -242,6 +256,8 @@ class TrainSettings:
         require_non_negative("teach_close_cm", self.teach_close_cm)
         require_choice("teach_close_teaches", self.teach_close_teaches, TEACHER_CLOSE_TEACHES)
         require_choice("teach_in_formation", self.teach_in_formation, TEACHER_IN_FORMATION)
+        require_choice("teach_margin_rule", self.teach_margin_rule, TEACHER_MARGIN_RULES)
+        require_choice("merge_screen", self.merge_screen, MERGE_SCREENS)
         bunched = self.teach_bunched_start_fraction
         if bunched is not None and (isinstance(bunched, bool) or not 0.0 <= bunched <= 1.0):
             raise ShoalError(f"teach_bunched_start_fraction must be in [0, 1] (None: the run's own), got {bunched!r}")

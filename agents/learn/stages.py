@@ -35,6 +35,7 @@ def teach_overrides(settings, config_overrides: dict | None) -> dict:
     return {**(config_overrides or {}), "teacher_weight": settings.teach_weight,
             "teacher_gate_cm": settings.teach_gate_cm, "teacher_close_cm": settings.teach_close_cm,
             "teacher_close_teaches": settings.teach_close_teaches, "teacher_in_formation": settings.teach_in_formation,
+            "teacher_margin_rule": settings.teach_margin_rule,
             "epsilon_start": settings.teach_epsilon}  # fmt: skip
 
 

@@ -19,9 +19,9 @@ from torch import nn
 from agents.classical import ClassicalController
 from agents.features import observation_of
 from agents.learn.common import Algorithm, BaseConfig, Batch, EnsembleMLP, soft_update
-from agents.learn.settings import TEACHER_CLOSE_TEACHES, TEACHER_IN_FORMATION
+from agents.learn.settings import TEACHER_CLOSE_TEACHES, TEACHER_IN_FORMATION, TEACHER_MARGIN_RULES
 from agents.policy_file import PolicyWeights
-from simhub.actions import N_ACTIONS, TURNS
+from simhub.actions import N_ACTIONS, SPEED_LEVELS, TURNS
 from simhub.errors import ShoalError, require_choice
 
 GAP_FEATURE_CM = 10.0
@@ -44,6 +44,11 @@ class ValueConfig(BaseConfig):
     - Q_i(a_T)]. 0: off (the paper)."""
     teacher_margin: float = 1.0
     """m of that term, in scaled reward units (Q_i runs about -50 to -170 there; TD errors about 10)."""
+    teacher_margin_rule: str = "flat"
+    """How the margin grows with how far an action is from the teacher's: 'flat', m for every other action (DQfD),
+    or 'ordinal', m times the number of speed levels between them (at least m for another turn at the same level).
+    Past the gate the law picks the low or the high level, so under 'flat' the middle level is the nearest miss on
+    either side and the one pushed down (docs/learning.md, "The teacher's margin and the middle level")."""
     teacher_gate_cm: float = 0.0
     """The term counts only for agents whose observed gap error |d_ij - d_hat_ij| or |d_ik - d_hat_ik| exceeds this
     (cm): the learner alone in formation, taught out of it (swapped, crowded, spread). 0: every agent."""
@@ -63,6 +68,18 @@ class ValueConfig(BaseConfig):
     def __post_init__(self) -> None:
         require_choice("teacher_close_teaches", self.teacher_close_teaches, TEACHER_CLOSE_TEACHES)
         require_choice("teacher_in_formation", self.teacher_in_formation, TEACHER_IN_FORMATION)
+        require_choice("teacher_margin_rule", self.teacher_margin_rule, TEACHER_MARGIN_RULES)
+
+
+def teacher_margins(taught: torch.Tensor, margin: float, rule: str) -> torch.Tensor:
+    """(..., 15) margins l(a_T, a) of the large-margin term for the teacher's actions a_T (...): 0 at a_T; m elsewhere
+    ('flat'), or m times the speed levels between a and a_T and at least m ('ordinal')."""
+    if rule == "flat":
+        margins = torch.full((*taught.shape, N_ACTIONS), margin)
+    else:
+        levels_apart = (torch.arange(N_ACTIONS) // len(TURNS) - (taught // len(TURNS))[..., None]).abs()
+        margins = margin * levels_apart.clamp(min=1).to(torch.get_default_dtype())
+    return margins.scatter_(-1, taught[..., None], 0.0)
 
 
 class ValueBased(Algorithm):
@@ -116,8 +133,7 @@ class ValueBased(Algorithm):
         """The large-margin term: how far the classical controller's action falls short of the best by margin."""
         obs = observation_of(batch.features.numpy())
         taught = torch.from_numpy(_TEACHER.act(obs))
-        margins = torch.full_like(q_all, self.config.teacher_margin)
-        margins.scatter_(-1, taught[..., None], 0.0)
+        margins = teacher_margins(taught, self.config.teacher_margin, self.config.teacher_margin_rule).to(q_all.dtype)
         shortfall = (q_all + margins).amax(dim=-1) - q_all.gather(-1, taught[..., None]).squeeze(-1)
         if self.config.teacher_gate_cm <= 0:
             return shortfall.mean()
@@ -135,12 +151,15 @@ class ValueBased(Algorithm):
         return loss.sum() / shortfall.numel()
 
     def _speed_shortfall(self, q_all: torch.Tensor, taught: torch.Tensor) -> torch.Tensor:
-        """How far the best action at the teacher's speed level falls short of the best at another level by margin."""
-        speed_of = torch.arange(q_all.shape[-1]) // len(TURNS)
-        same = speed_of == (taught // len(TURNS))[..., None]  # (B, N, 15)
-        best_same = q_all.masked_fill(~same, float("-inf")).amax(dim=-1)
-        best_other = q_all.masked_fill(same, float("-inf")).amax(dim=-1)
-        return torch.relu(best_other + self.config.teacher_margin - best_same)
+        """How far the best action at the teacher's speed level falls short of the best at another level by its
+        margin (teacher_margin_rule: the same m for both others, or m per level between)."""
+        by_level = q_all.unflatten(-1, (len(SPEED_LEVELS), len(TURNS))).amax(dim=-1)  # (B, N, 3)
+        level = taught // len(TURNS)
+        apart = (torch.arange(len(SPEED_LEVELS)) - level[..., None]).abs()
+        if self.config.teacher_margin_rule == "flat":
+            apart = apart.clamp(max=1)
+        margins = self.config.teacher_margin * apart.to(q_all.dtype)
+        return (by_level + margins).amax(dim=-1) - by_level.gather(-1, level[..., None]).squeeze(-1)
 
     def modules(self) -> dict:
         return {"online": self.online, "target": self.target, "optimiser": self.optimiser}

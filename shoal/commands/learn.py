@@ -142,16 +142,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     )
     summary = result.out_dir / "ensemble.json"
     screen = json.loads(summary.read_text()).get("screen") if result.members and summary.exists() else None
-    if screen:
-        lost = ", ".join(f"{name} {n}" for name, n in screen["lost"].items())
-        print(f"lost-fish screen ({screen['episodes']} episodes, {screen['case']}, from seed {screen['seed']}): "
-              f"{lost}")  # fmt: skip
-        if "crowd" in screen:
-            crowd = screen["crowd"]
-            near = ", ".join(f"{name} {n}" for name, n in crowd["near_collisions"].items())
-            print(f"near-collision screen of the first stages ({crowd['episodes']} episodes, {crowd['case']}, from "
-                  f"seed {crowd['seed']}): {near}")  # fmt: skip
-        print(f"merged {', '.join(screen['merged'])}")
+    for line in screen_lines(screen or {}):
+        print(line)
     reached = [m["trained_episodes"] for m in result.members] if result.members else [result.episodes]
     if min(reached) < settings.episodes:
         print(
@@ -221,3 +213,25 @@ def cmd_dynamics(args: argparse.Namespace) -> int:
     if not args.json:
         print(f"plot {plot}")
     return 0
+
+
+def screen_lines(screen: dict) -> list[str]:
+    """What the merge's screens found (OUT/ensemble.json's "screen"), a line a screen, then what was merged."""
+    lines = []
+    if "whole" in screen:
+        whole = screen["whole"]
+        lines.append(f"screen of the whole merge ({whole['policy']}): {whole['lost']} lost-fish episodes, "
+                     f"{whole['near_collisions']} near-collisions against the classical controller's "
+                     f"{whole['classical_near_collisions']}: {'kept' if whole['passed'] else 'not kept'}")  # fmt: skip
+    if "lost" in screen:
+        lost = ", ".join(f"{name} {n}" for name, n in screen["lost"].items())
+        lines.append(f"lost-fish screen ({screen['episodes']} episodes, {screen['case']}, from seed {screen['seed']}): "
+                     f"{lost}")  # fmt: skip
+    if "crowd" in screen:
+        crowd = screen["crowd"]
+        near = ", ".join(f"{name} {n}" for name, n in crowd["near_collisions"].items())
+        lines.append(f"near-collision screen of the first stages ({crowd['episodes']} episodes, {crowd['case']}, "
+                     f"from seed {crowd['seed']}): {near}")  # fmt: skip
+    if "merged" in screen:
+        lines.append(f"merged {', '.join(screen['merged'])}")
+    return lines
