@@ -137,6 +137,11 @@ def run_agent(
         raise ShoalError(f"watchdog must be > 0 s, got {watchdog_s!r}")
     stop = stop or threading.Event()
     keys = Keys(namespace)
+    if hasattr(policy, "share_weights"):
+        try:
+            policy.share_weights()  # one copy of the weights in the caches for every fish process of this host
+        except OSError as exc:
+            log.warning("fish %d: acting on its own copy of the weights (could not share them: %s)", fish_id, exc)
     controller = FishController(fish_id, policy)
     rejects = RejectLog(log)
     if fish_id_in_use(session, keys, controller.fish_id):

@@ -190,6 +190,17 @@ class NumpyPolicy:
         self._one_fish = _one_fish_network(self._fused, weights.n_streams) if fuses_one else None
         """`act_one`'s network with its buffers ('mean' rule, no on-board filter), else None: through `act`."""
 
+    def share_weights(self, folder: Path | None = None) -> bool:
+        """Run `act_one` on weights mapped from one file that every process with this policy on the host maps
+        (agents.shared_weights: one copy in the caches, the same bits); False if `act_one` goes through `act`."""
+        if self._one_fish is None:
+            return False
+        from agents.shared_weights import shared_arrays
+
+        flat = shared_arrays([a for layer in self._fused for a in layer], folder)
+        self._one_fish = _one_fish_network(list(zip(flat[::2], flat[1::2], strict=True)), self.weights.n_streams)
+        return True
+
     @property
     def algorithm(self) -> str:
         """The algorithm that trained this policy."""

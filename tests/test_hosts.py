@@ -53,6 +53,11 @@ def test_the_testbed_routes_nothing_beyond_its_segment_and_is_gone_after_a_failu
     assert "198.18." not in host_addresses  # the host itself never had an address on the segment
 
 
+def _story(p: dict) -> str:
+    """A partition's story without its error tables: what a failed assertion prints."""
+    return json.dumps({k: v for k, v in p.items() if not k.startswith("errors")})
+
+
 def test_a_partitioned_robot_is_stopped_the_others_swim_on_and_it_rejoins(testbed, tmp_path):
     setting = hosts.Setting("partition", partition_robot=2, partition_at_s=7.0, partition_s=3.0, secure=True)
     result = hosts.run(testbed, setting, hosts.RunSettings(robots=ROBOTS, seconds=16.0), tmp_path)
@@ -63,8 +68,8 @@ def test_a_partitioned_robot_is_stopped_the_others_swim_on_and_it_rejoins(testbe
     assert p["late_steps_others_during"] <= 0.1 * p["steps_down"] * (ROBOTS - 1)
     # its robot was stopped by its bridge's watchdog, its agent's watchdog fired too (both reported once the link
     # was back); the fish stayed a member (the link was cut, the session lived)
-    assert p["robot_stopped_by"] == "bridge" and p["telemetry_during_stopped"] >= 1
-    assert p["agent_stops_during"] >= 1 and p["members_always"]
+    assert p["robot_stopped_by"] == "bridge" and p["telemetry_during_stopped"] >= 1, _story(p)
+    assert p["agent_stops_during"] >= 1 and p["members_always"], _story(p)
     # it swam again after the link came back, and the others never left the circle (|d_i| <= 15 cm)
     assert p["back_step"] is not None and p["late_steps_robot_after"] <= 0.1 * p["steps_after"]
     assert p["robot_swims_after_s"] is not None  # the robot's telemetry shows the agent's actions again
@@ -74,7 +79,7 @@ def test_a_partitioned_robot_is_stopped_the_others_swim_on_and_it_rejoins(testbe
     info = subprocess.run([*SHOAL, "replay", "info", "--json", result["recording"]], capture_output=True, text=True)
     late = json.loads(info.stdout)["late"]
     assert late["fish_steps"] >= p["late_steps_robot_during"]
-    print(json.dumps({k: v for k, v in p.items() if not k.startswith("errors")}))
+    print(_story(p))
 
 
 def test_delay_and_loss_between_the_namespaces_leave_the_formation_swimming(testbed, tmp_path):

@@ -172,6 +172,25 @@ def test_a_fish_process_network_in_its_own_buffers_gives_the_fused_networks_bits
         assert np.array_equal(one_fish.q, q)  # the same bits, not only the same argmax
 
 
+def test_fish_processes_share_one_mapped_copy_of_the_weights_and_act_with_its_bits(tmp_path):
+    private, shared, other = (load_policy("default") for _ in range(3))
+    assert shared.share_weights(tmp_path) and other.share_weights(tmp_path)
+    files = list(tmp_path.iterdir())
+    assert len(files) == 1 and files[0].suffix == ".f64"  # the second process mapped the first one's file
+    for row in _observations(1000, seed=13).tolist():
+        assert shared.act_one(row, 0) == private.act_one(row, 0)
+        assert np.array_equal(shared._one_fish.q, private._one_fish.q)  # the same bits
+    files[0].write_bytes(b"\0" * files[0].stat().st_size)  # a file that does not hold the weights is written again
+    again = load_policy("default")
+    assert again.share_weights(tmp_path)
+    row = _observations(4, seed=14).tolist()[0]
+    assert again.act_one(row, 0) == private.act_one(row, 0) and np.array_equal(again._one_fish.q, private._one_fish.q)
+    with pytest.raises(OSError):  # no folder there: run_agent logs it and acts on its own copy
+        load_policy("default").share_weights(files[0] / "weights")
+    mod = type(POLICY)(POLICY.weights, {**POLICY.meta, "stream_rule": "mod"})
+    assert not mod.share_weights(tmp_path)  # its act_one goes through act: nothing of its own to share
+
+
 def test_the_mean_of_streams_is_each_streams_network_averaged():
     obs = _observations(200, seed=8)
     x = features(obs).astype(np.float64)
@@ -224,3 +243,32 @@ def test_the_formation_in_force_is_made_once_and_follows_every_change():
     pool.set_formation(Formation.make(3, 70.0, "isosceles_right"))
     assert pool.formation().radius_cm == 70.0 and pool.formation().name == "isosceles_right"
     assert pool.formation().slot_angles_rad == Formation.make(3, 70.0, "isosceles_right").slot_angles_rad
+
+
+MAPPED_FILE = """
+import sys
+import time
+from pathlib import Path
+from agents import load_policy
+policy = load_policy("default")
+time.sleep(max(0.0, float(sys.argv[2]) - time.time()))  # every process shares at the same instant
+policy.share_weights(Path(sys.argv[1]))
+print(next(line.split(None, 5)[5].strip() + " inode " + line.split()[4]
+           for line in open("/proc/self/maps") if sys.argv[1] in line))
+"""
+"""A fish process's share of the default's weights in folder argv[1] at time argv[2]: the file it maps, as
+/proc/self/maps names it."""
+
+
+def test_fish_processes_started_together_map_one_file(tmp_path):
+    import subprocess
+    import sys
+    import time
+
+    at = str(time.time() + 3.0)  # after every process has started and loaded its policy
+    started = [subprocess.Popen([sys.executable, "-c", MAPPED_FILE, str(tmp_path), at], stdout=subprocess.PIPE,
+                                text=True) for _ in range(4)]  # fmt: skip
+    mapped = [p.communicate(timeout=120)[0].strip() for p in started]
+    assert all(p.returncode == 0 for p in started)
+    assert len(set(mapped)) == 1 and "(deleted)" not in mapped[0], mapped  # none maps a file another replaced
+    assert [p.name for p in tmp_path.iterdir()] == [mapped[0].split(" inode")[0].rsplit("/", 1)[-1]]  # no temporary
