@@ -21,10 +21,12 @@ import json
 from pathlib import Path
 
 import numpy as np
+from speed_in_formation import best_per_level
 from tqdm import tqdm
 
 from agents import load_policy
 from agents.classical import ClassicalController
+from agents.learn.settings import TrainSettings
 from simhub.actions import SPEED_LEVELS, TURNS
 from simhub.config import TaskConfig
 from simhub.core import Pool
@@ -32,8 +34,8 @@ from simhub.formation import Formation
 
 GAMMAS = (0.98, 0.99, 0.995)
 """Per-step discounts the returns are summed with (the recipe's: 0.98, about 2 s)."""
-RECIPE_TRACKING_WEIGHT = 8.0
-"""The recipe's circle weight (agents.learn.settings.TrainSettings.tracking_weight)."""
+RECIPE_TRACKING_WEIGHT = TrainSettings().tracking_weight
+"""The recipe's circle weight."""
 CLASSICAL = ClassicalController()
 
 
@@ -77,7 +79,7 @@ def speed_returns(
                  "branch_fish_abs_spacing_error_median_cm": float(np.median(np.abs(
                      CLASSICAL.spacing_error_cm(obs[envs, fish][::3]))))}  # fmt: skip
     if hasattr(policy, "q_values"):
-        q = policy.q_values(obs)[envs, fish][::3].reshape(pools, len(SPEED_LEVELS), len(TURNS)).max(axis=-1)
+        q = best_per_level(policy.q_values(obs)[envs, fish][::3])
         below = q.max(axis=-1, keepdims=True) - q
         out["q_below_best_median"] = dict(zip(SPEED_LEVELS, np.median(below, axis=0).tolist(), strict=True))
     team = {g: np.zeros(3 * pools) for g in GAMMAS}

@@ -71,14 +71,18 @@ class ValueConfig(BaseConfig):
         require_choice("teacher_margin_rule", self.teacher_margin_rule, TEACHER_MARGIN_RULES)
 
 
+def level_margins(level: torch.Tensor, margin: float, rule: str) -> torch.Tensor:
+    """(..., 3) the margin of each speed level against the teacher's `level` (...): 0 at it; m at the others
+    ('flat'), or m per level between ('ordinal')."""
+    apart = (torch.arange(len(SPEED_LEVELS)) - level[..., None]).abs()
+    return margin * (apart.clamp(max=1) if rule == "flat" else apart).to(torch.get_default_dtype())
+
+
 def teacher_margins(taught: torch.Tensor, margin: float, rule: str) -> torch.Tensor:
     """(..., 15) margins l(a_T, a) of the large-margin term for the teacher's actions a_T (...): 0 at a_T; m elsewhere
     ('flat'), or m times the speed levels between a and a_T and at least m ('ordinal')."""
-    if rule == "flat":
-        margins = torch.full((*taught.shape, N_ACTIONS), margin)
-    else:
-        levels_apart = (torch.arange(N_ACTIONS) // len(TURNS) - (taught // len(TURNS))[..., None]).abs()
-        margins = margin * levels_apart.clamp(min=1).to(torch.get_default_dtype())
+    by_level = level_margins(taught // len(TURNS), margin, rule)
+    margins = by_level.repeat_interleave(len(TURNS), dim=-1).clamp(min=margin)
     return margins.scatter_(-1, taught[..., None], 0.0)
 
 
@@ -155,10 +159,7 @@ class ValueBased(Algorithm):
         margin (teacher_margin_rule: the same m for both others, or m per level between)."""
         by_level = q_all.unflatten(-1, (len(SPEED_LEVELS), len(TURNS))).amax(dim=-1)  # (B, N, 3)
         level = taught // len(TURNS)
-        apart = (torch.arange(len(SPEED_LEVELS)) - level[..., None]).abs()
-        if self.config.teacher_margin_rule == "flat":
-            apart = apart.clamp(max=1)
-        margins = self.config.teacher_margin * apart.to(q_all.dtype)
+        margins = level_margins(level, self.config.teacher_margin, self.config.teacher_margin_rule).to(q_all.dtype)
         return (by_level + margins).amax(dim=-1) - by_level.gather(-1, level[..., None]).squeeze(-1)
 
     def modules(self) -> dict:
